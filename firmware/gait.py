@@ -1,0 +1,125 @@
+"""The paper's travelling-wave gait as pure functions over all modules at once.
+
+Equations and sign conventions: `../shared/paper/NOTES.md` ("Gait"). Per module i
+(1..N from the head), with lag_i = 2 pi xi (i - 1) / N:
+
+    body_yaw_i   = Theta_body cos(tau_b - lag_i)                       lateral wave
+    body_pitch_i = A_v cos(2 tau_b - 2 lag_i + vertical_phase)         vertical wave
+    leg_yaw_i    = theta_leg,l(tau_c - lag_i)      (theta_r = -theta_l at D = 0.5)
+    leg_lift_i   = +L while the left leg swings, -L while the right swings, 0 both down
+
+with tau_b = 2 pi t / period and tau_c = tau_b - (xi / N + 1/2) pi. Plain arithmetic:
+for a handful of modules it beats numpy per tick (measured by `polypod bench`).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from boards import ROLES
+
+TWO_PI = 2.0 * math.pi
+BODY_YAW, BODY_PITCH, LEG_YAW, LEG_LIFT = range(4)
+assert ROLES == ("body_yaw", "body_pitch", "leg_yaw", "leg_lift")
+
+
+def leg_angle(phase_rad: float, duty: float, amplitude_rad: float) -> float:
+    """theta_leg,l at contact phase `phase_rad` in [0, 2 pi): +Theta at touch-down."""
+    if phase_rad < TWO_PI * duty:
+        return amplitude_rad * math.cos(phase_rad / (2.0 * duty))
+    return -amplitude_rad * math.cos((phase_rad - TWO_PI * duty) / (2.0 * (1.0 - duty)))
+
+
+def coordination_offset_rad(xi: float, n: int) -> float:
+    """tau_b - tau_c = (xi / n + 1/2) pi, the paper's best body-leg coordination."""
+    return (xi / n + 0.5) * math.pi
+
+
+class Gait:
+    """Joint targets and ideal stance of every leg at a time, for one board."""
+
+    def __init__(self, board, coordination_shift_rad: float = 0.0):
+        g = board.gait
+        self.n = board.modules
+        self.period_s = g.period_s
+        self.duty = g.duty_factor
+        self.body_amp = g.body_amplitude_rad
+        self.leg_amp = g.leg_amplitude_rad
+        self.lift = g.lift_angle_rad
+        self.vphase = g.vertical_phase_rad
+        self.omega = TWO_PI / g.period_s                      # body phase rate, rad/s
+        self.lift_lead_rad = self.omega * g.lift_lead_s
+        # coordination_shift_rad exists for experiments (e.g. the pi-shifted control)
+        self.coord = coordination_offset_rad(g.xi, self.n) + coordination_shift_rad
+        self.lags = [TWO_PI * g.xi * k / self.n for k in range(self.n)]
+
+    def body_phase(self, t_s: float) -> float:
+        return self.omega * t_s
+
+    def cycle(self, t_s: float) -> float:
+        """Gait cycles since t = 0 (a cycle = one period of tau_b)."""
+        return t_s / self.period_s
+
+    def sample(self, t_s: float, a_v_rad: float, out: list[float], stance: list[bool]) -> None:
+        """Fill `out` (4N joint targets, board joint order) and `stance` (2N legs, L then R)."""
+        tau_b = self.omega * t_s
+        tau_c = tau_b - self.coord
+        n, duty, two_pi_d = self.n, self.duty, TWO_PI * self.duty
+        cos, lag_of = math.cos, self.lags
+        for k in range(n):
+            lag = lag_of[k]
+            j = 4 * k
+            out[j] = self.body_amp * cos(tau_b - lag)
+            out[j + 1] = a_v_rad * cos(2.0 * (tau_b - lag) + self.vphase)
+            ph_l = (tau_c - lag) % TWO_PI
+            out[j + 2] = leg_angle(ph_l, duty, self.leg_amp)
+            ph_r = (ph_l + math.pi) % TWO_PI
+            stance[k] = ph_l < two_pi_d
+            stance[n + k] = ph_r < two_pi_d
+            if self.lift_lead_rad:
+                swing_l = (ph_l + self.lift_lead_rad) % TWO_PI >= two_pi_d
+                swing_r = (ph_r + self.lift_lead_rad) % TWO_PI >= two_pi_d
+            else:
+                swing_l, swing_r = not stance[k], not stance[n + k]
+            # one cable motor: it can lift one leg of the pair, never both
+            out[j + 3] = self.lift if swing_l and not swing_r else (-self.lift if swing_r and not swing_l else 0.0)
+
+    def targets(self, t_s: float, a_v_rad: float) -> tuple[list[float], list[bool]]:
+        out, stance = [0.0] * (4 * self.n), [False] * (2 * self.n)
+        self.sample(t_s, a_v_rad, out, stance)
+        return out, stance
+
+    def right_leg_angle(self, t_s: float, module: int) -> float:
+        """theta_leg,r = theta_leg,l(tau_c + pi) of module 1..N (positive toward the head)."""
+        ph = (self.omega * t_s - self.coord - self.lags[module - 1] + math.pi) % TWO_PI
+        return leg_angle(ph, self.duty, self.leg_amp)
+
+
+@dataclass
+class AmplitudeBlend:
+    """Brings a new A_v in without a position jump.
+
+    A critically damped second-order filter (A_v and its rate both continuous) with
+    natural frequency equal to the body-phase rate omega. The pitch target is
+    A(t) cos(2 omega t + c); its rate is A' cos - 2 omega A sin, whose magnitude is at
+    most sqrt(A'^2 + (2 omega A)^2). With the filter's rate bounded well below
+    2 omega |A_target - A|, a change of A_v never moves a pitch joint faster than the
+    gait itself moves it at the larger of the two amplitudes. It settles (to 1 %) in
+    about 1.1 periods.
+    """
+
+    omega: float
+    value_rad: float = 0.0
+    rate_rad_s: float = 0.0
+    target_rad: float = 0.0
+
+    def set_target(self, a_v_rad: float) -> None:
+        self.target_rad = a_v_rad
+
+    def step(self, dt_s: float) -> float:
+        w = self.omega
+        # exact-enough semi-implicit integration; dt << 1/omega at any useful loop rate
+        acc = w * w * (self.target_rad - self.value_rad) - 2.0 * w * self.rate_rad_s
+        self.rate_rad_s += acc * dt_s
+        self.value_rad += self.rate_rad_s * dt_s
+        return self.value_rad
