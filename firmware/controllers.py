@@ -7,10 +7,11 @@ in `CONTROLLERS`. All angles in radians.
 from __future__ import annotations
 
 import math
+from abc import ABC, abstractmethod
 from typing import Callable
 
 
-class AmplitudeController:
+class AmplitudeController(ABC):
     """Called at the end of each update window with that window's gamma_s (None when
     no valid sample existed) and the A_v in force; returns the A_v for the next one."""
 
@@ -27,8 +28,9 @@ class AmplitudeController:
     def initial_rad(self) -> float:
         return self.clip(self.start_rad)
 
+    @abstractmethod
     def update(self, gamma: float | None, a_v_rad: float) -> float:
-        raise NotImplementedError  # pragma: no cover - abstract
+        """The A_v (rad) for the next update window."""
 
 
 class OpenLoop(AmplitudeController):

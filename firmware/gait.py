@@ -72,8 +72,11 @@ class Gait:
             out[j] = self.body_amp * cos(tau_b - lag)
             out[j + 1] = a_v_rad * cos(2.0 * (tau_b - lag) + self.vphase)
             ph_l = (tau_c - lag) % TWO_PI
+            if ph_l >= TWO_PI:       # float % can return the modulus itself for -tiny
+                ph_l = 0.0
             out[j + 2] = leg_angle(ph_l, duty, self.leg_amp)
-            ph_r = (ph_l + math.pi) % TWO_PI
+            # not (ph_l + pi) % 2 pi: that rounds to 0 at the boundary and puts both legs in stance
+            ph_r = ph_l + math.pi if ph_l < math.pi else ph_l - math.pi
             stance[k] = ph_l < two_pi_d
             stance[n + k] = ph_r < two_pi_d
             if self.lift_lead_rad:

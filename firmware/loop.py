@@ -1,0 +1,86 @@
+"""Fixed-rate scheduling on absolute deadlines of the HAL's monotonic clock.
+
+Tick k is due at t0 + k T. When a tick overruns past the next deadline, the periods
+it covered are skipped and counted (never caught up in a burst: the next tick is the
+first deadline still ahead). Lateness (how long after its deadline a tick starts)
+and compute time are kept per statistics window (a gait cycle) for telemetry.
+"""
+from __future__ import annotations
+
+import math
+import time
+
+
+def percentile(sorted_values: list[float], q: float) -> float:
+    if not sorted_values:
+        return 0.0
+    k = min(len(sorted_values) - 1, max(0, math.ceil(q * len(sorted_values)) - 1))
+    return sorted_values[k]
+
+
+class FixedRate:
+    def __init__(self, clock, period_s: float):
+        self.clock = clock
+        self.period_s = period_s
+        self.t0 = 0.0
+        self.k = 0
+        self.ticks = 0
+        self.missed = 0       # periods skipped, in total
+        self.overruns = 0     # ticks that ran past their next deadline, in total
+        self._lateness: list[float] = []
+        self._compute: list[float] = []
+        self._window_missed = 0
+        self._window_overruns = 0
+
+    def start(self) -> float:
+        """Tick 0 is due now; returns its deadline."""
+        self.t0 = self.clock.now_s()
+        self.first_tick_unix_s = time.time()
+        self.k = 0
+        self._tick_start = self.t0
+        self._lateness.append(0.0)
+        return self.t0
+
+    def deadline(self, k: int | None = None) -> float:
+        return self.t0 + (self.k if k is None else k) * self.period_s
+
+    def wait(self) -> int:
+        """End the current tick, sleep until the next due deadline; returns periods skipped."""
+        clock, T = self.clock, self.period_s
+        now = clock.now_s()
+        self._compute.append(now - self._tick_start)
+        self.ticks += 1
+        nxt = self.k + 1
+        skipped = 0
+        if now > self.t0 + nxt * T:
+            # the first deadline strictly ahead of now
+            ahead = math.floor((now - self.t0) / T) + 1
+            skipped = ahead - nxt
+            nxt = ahead
+            self.overruns += 1
+            self._window_overruns += 1
+            self.missed += skipped
+            self._window_missed += skipped
+        self.k = nxt
+        due = self.t0 + nxt * T
+        clock.sleep_until(due)
+        self._tick_start = clock.now_s()
+        self._lateness.append(self._tick_start - due)
+        return skipped
+
+    def window_stats(self) -> dict:
+        """Loop statistics since the last call (ms), then a new window."""
+        late = sorted(self._lateness)
+        comp = sorted(self._compute)
+        out = {
+            "ticks": len(comp),
+            "lateness_ms": {"p50": 1e3 * percentile(late, 0.5), "p99": 1e3 * percentile(late, 0.99),
+                            "max": 1e3 * (late[-1] if late else 0.0)},
+            "compute_ms": {"p50": 1e3 * percentile(comp, 0.5), "p99": 1e3 * percentile(comp, 0.99),
+                           "max": 1e3 * (comp[-1] if comp else 0.0)},
+            "overruns": self._window_overruns,
+            "missed_periods": self._window_missed,
+        }
+        self._lateness, self._compute = [], []
+        self._window_missed = self._window_overruns = 0
+        return out

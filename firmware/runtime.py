@@ -1,0 +1,318 @@
+"""The firmware: lifecycle and the fixed-rate `read -> update -> write` loop.
+
+    configure -> activate (ramp from the present pose to the gait's first pose)
+              -> run (one tick per period on absolute deadlines)
+              -> deactivate (ramp to the neutral pose, torque off)
+
+Per tick: read contacts and present angles; sample the gait at the tick's time with
+the blended A_v; accumulate the contact ratio; check tracking; write the goals. At
+each half cycle the contact slot closes; at the end of each update window the
+controller picks the next A_v; at each cycle end one telemetry line is written.
+A stop request (SIGINT/SIGTERM via the CLI) finishes the tick, then stops safely;
+a HAL fault or tracking fault stops safely with a log line. The gait time of tick k
+is k T: the goals of a tick are the gait at that tick's deadline.
+"""
+from __future__ import annotations
+
+import logging
+import math
+import time
+from dataclasses import dataclass, field
+
+from firmware import __version__
+from firmware.contact import ContactRatio
+from firmware.controllers import AmplitudeController, make_controller
+from firmware.gait import AmplitudeBlend, Gait
+from firmware.loop import FixedRate
+from firmware.safety import TrackingFault, TrackingMonitor
+from firmware.telemetry import Telemetry
+from hal.interfaces import HalError
+
+EXIT_OK, EXIT_FAULT = 0, 3
+OVERRUN_WARN_EVERY_S = 5.0  # throttle: at most one overrun warning per this long
+
+
+class _NullNotifier:
+    def ready(self): pass
+    def watchdog(self): pass
+    def stopping(self): pass
+    def status(self, text): pass
+
+
+@dataclass
+class RunResult:
+    cycles: list[dict] = field(default_factory=list)
+    summary: dict = field(default_factory=dict)
+    stop_reason: str = "completed"
+    exit_code: int = EXIT_OK
+
+
+def smoothstep(x: float) -> float:
+    """0 -> 1 with zero slope at both ends (ramps start and end without a jolt)."""
+    x = min(1.0, max(0.0, x))
+    return 0.5 - 0.5 * math.cos(math.pi * x)
+
+
+class Firmware:
+    def __init__(self, board, hal, controller: AmplitudeController | None = None, telemetry: Telemetry | None = None,
+                 notifier=None, log: logging.Logger | None = None, gait: Gait | None = None, run_info: dict | None = None):
+        self.board, self.hal = board, hal
+        self.gait = gait or Gait(board)
+        self.controller = controller or make_controller(board)
+        self.telemetry = telemetry or Telemetry(None)
+        self.notifier = notifier or _NullNotifier()
+        self.log = log or logging.getLogger("polypod")
+        self.run_info = run_info or {}
+        self.dt = board.loop.period_s
+        self.n_legs = len(board.legs)
+        self.slots_per_update = int(round(2 * board.controller.update_every_cycles))
+        self.contact = ContactRatio(self.n_legs, board.safety.stuck_transitions, self.slots_per_update)
+        self.monitor = TrackingMonitor(board)
+        self._stop_reason: str | None = None
+        self._last_warn = -math.inf
+        self._warned_overruns = 0
+
+    # ------------------------------------------------------------ control
+    def request_stop(self, reason: str = "stop requested") -> None:
+        """Safe to call from a signal handler: the running tick finishes first."""
+        if self._stop_reason is None:
+            self._stop_reason = reason
+
+    def run(self, cycles: float | None = None) -> RunResult:
+        """Configure, activate, walk `cycles` gait cycles (None or 0: until stopped), stop safely."""
+        hal, result = self.hal, RunResult()
+        self.telemetry.write("header", self._header())
+        goals = [0.0] * len(self.board.joints)
+        try:
+            hal.configure()
+            hal.activate()
+            self.loop = FixedRate(hal.clock, self.dt)
+            self.loop.start()
+            goals = self._ramp_in()
+            self.notifier.ready()
+            self.notifier.status("walking")
+            goals = self._walk(cycles, result)
+        except (HalError, TrackingFault) as e:
+            result.stop_reason = f"fault: {e}"
+            result.exit_code = EXIT_FAULT
+            self.log.error("safe stop: %s", e)
+            self.telemetry.write("event", {"kind": "fault", "message": str(e),
+                                           "source": getattr(e, "source", getattr(e, "joint", ""))})
+        finally:
+            if result.exit_code == EXIT_OK and self._stop_reason:
+                result.stop_reason = self._stop_reason
+            self.notifier.stopping()
+            self._shutdown(goals)
+            result.summary = self._summary(result)
+            self.telemetry.write("summary", result.summary)
+            self.telemetry.close()
+        return result
+
+    # ------------------------------------------------------------ phases
+    def _present_pose(self, fallback: list[float]) -> list[float]:
+        """Present angles of every joint; backends that read round-robin need a few ticks."""
+        pose: list[float | None] = [None] * len(fallback)
+        for _ in range(len(fallback) + 1):
+            for k, p in enumerate(self.hal.joints.read()):
+                if p is not None:
+                    pose[k] = p
+            if all(p is not None for p in pose):
+                break
+            self.hal.clock.sleep_until(self.hal.clock.now_s() + self.dt)
+        missing = [self.board.joints[k].name for k, p in enumerate(pose) if p is None]
+        if missing:
+            self.log.warning("no present angle for %s: ramping from the first gait pose", ", ".join(missing))
+        return [fallback[k] if p is None else p for k, p in enumerate(pose)]
+
+    def _ramp(self, start: list[float], end: list[float], duration_s: float) -> None:
+        steps = max(1, math.ceil(duration_s / self.dt))
+        goals = list(start)
+        for i in range(1, steps + 1):
+            s = smoothstep(i / steps)
+            for k in range(len(goals)):
+                goals[k] = start[k] + (end[k] - start[k]) * s
+            self.hal.joints.write(goals)
+            self.loop.wait()
+
+    def _ramp_in(self) -> list[float]:
+        a0 = self.controller.initial_rad()
+        first, _ = self.gait.targets(0.0, a0)
+        start = self._present_pose(first)
+        self._ramp(start, first, self.board.loop.ramp_s)
+        return first
+
+    def _walk(self, cycles: float | None, result: RunResult) -> list[float]:
+        hal, gait, loop, contact, dt = self.hal, self.gait, self.loop, self.contact, self.dt
+        n_j = len(self.board.joints)
+        goals, prev_goals = [0.0] * n_j, [0.0] * n_j
+        stance = [False] * self.n_legs
+        a_v = self.controller.initial_rad()
+        blend = AmplitudeBlend(gait.omega, a_v, 0.0, a_v)
+        half_s = gait.period_s / 2.0
+        k0 = loop.k
+        slot, closed = 0, 0
+        cyc = _CycleAccumulator(self.n_legs)
+        sensor_fault_in_window = False
+        odo0 = hal.odometry_m()
+        gait.sample(0.0, a_v, prev_goals, stance)
+        last_k = k0
+        target_cycles = cycles if cycles else math.inf
+        while True:
+            t_g = (loop.k - k0) * dt
+            reading = hal.contacts.read()
+            present = hal.joints.read()
+            a_applied = blend.step((loop.k - last_k) * dt)
+            last_k = loop.k
+            s = int(t_g // half_s)
+            while slot < s:                     # a half cycle ended before this tick
+                contact.close_slot()
+                slot, closed = slot + 1, closed + 1
+                if closed % self.slots_per_update == 0:
+                    gamma = None if sensor_fault_in_window else contact.update_gamma()
+                    a_v = self.controller.update(gamma, a_v)
+                    blend.set_target(a_v)
+                    sensor_fault_in_window = False
+                if closed % 2 == 0:
+                    odo = hal.odometry_m()
+                    rec = self._cycle_record(closed // 2, t_g, cyc, a_v, odo0, odo, prev_goals, present)
+                    odo0 = odo
+                    result.cycles.append(rec)
+                    self.telemetry.write("cycle", rec)
+                    self._log_cycle(rec)
+                    cyc = _CycleAccumulator(self.n_legs)
+                    if len(result.cycles) >= target_cycles:
+                        return prev_goals
+            if self._stop_reason:
+                return prev_goals
+            gait.sample(t_g, a_applied, goals, stance)
+            if reading.sensor_fault:
+                sensor_fault_in_window = True
+            contact.add(stance, reading.states, (t_g % gait.period_s) / gait.period_s)
+            cyc.add(reading.counts, blend.target_rad, a_applied)
+            self.monitor.check(hal.clock.now_s(), prev_goals, present)
+            hal.joints.write(goals)
+            goals, prev_goals = prev_goals, goals
+            for ev in hal.drain_events():
+                cyc.events.append(ev)
+                self.log.warning("%s", _event_line(ev))
+            if loop.wait():
+                self._warn_overrun(t_g)
+            else:
+                self.notifier.watchdog()
+
+    def _shutdown(self, goals: list[float]) -> None:
+        """Ramp to neutral if the bus still works, then torque off; never raises."""
+        hal = self.hal
+        try:
+            if getattr(self, "loop", None) is not None:
+                self._ramp(goals, [0.0] * len(goals), self.board.loop.stop_ramp_s)
+        except (HalError, OSError) as e:
+            self.log.error("stop ramp aborted (%s): torque off now", e)
+        for step in (hal.deactivate, hal.close):
+            try:
+                step()
+            except (HalError, OSError) as e:
+                self.log.error("%s failed: %s", step.__name__, e)
+
+    # ------------------------------------------------------------ records
+    def _warn_overrun(self, t_g: float) -> None:
+        now = time.monotonic()
+        if now - self._last_warn >= OVERRUN_WARN_EVERY_S:
+            self.log.warning("loop overrun at t=%.2f s: %d periods skipped so far (%d overruns)",
+                             t_g, self.loop.missed, self.loop.overruns)
+            self._last_warn = now
+
+    def _header(self) -> dict:
+        b = self.board
+        return {"schema": 1, "polypod": __version__, "board": b.name, "board_path": b.path,
+                "board_sha256": b.board_sha256, "calibration_sha256": b.calibration_sha256 or None,
+                "controller": self.controller.name, "rate_hz": b.loop.rate_hz, "period_s": b.gait.period_s,
+                "legs": list(b.leg_names), "joints": list(b.joint_names),
+                "simulated": bool(getattr(self.hal, "is_simulated", False)), **self.run_info}
+
+    def _cycle_record(self, cycle, t_g, cyc, a_v_next, odo0, odo, goals, present) -> dict:
+        summ = self.contact.cycle_summary()
+        legs = self.board.leg_names
+        disp = None
+        if odo is not None and odo0 is not None:
+            disp = (odo[0] - odo0[0]) / self.board.body_length_m
+        deg = math.degrees
+        return {
+            "cycle": cycle,
+            "t_s": round(t_g, 6),
+            "gamma": summ["gamma"],
+            "a_v_deg": deg(cyc.mean_target()),
+            "a_v_applied_mean_deg": deg(cyc.mean_applied()),
+            "a_v_next_deg": deg(a_v_next),
+            "displacement_bl": disp,
+            "x_m": None if odo is None else odo[0],
+            "per_leg": dict(zip(legs, summ["per_leg"])),
+            "faulty_legs": [legs[k] for k in summ["faulty"]],
+            "contact_map": dict(zip(legs, summ["contact_map"])),
+            "counts": {legs[k]: [cyc.cmin[k], cyc.cmax[k]] for k in range(self.n_legs)},
+            "goal_deg": [round(deg(g), 2) for g in goals],
+            "present_deg": [None if p is None else round(deg(p), 2) for p in present],
+            "loop": self.loop.window_stats(),
+            "events": cyc.events,
+            "health": self.hal.health(),
+        }
+
+    def _log_cycle(self, rec: dict) -> None:
+        g = "n/a" if rec["gamma"] is None else f"{rec['gamma']:.3f}"
+        d = "" if rec["displacement_bl"] is None else f" displacement {rec['displacement_bl']:+.3f} BL"
+        self.log.info("cycle %d: gamma %s, A_v %.1f deg -> %.1f deg%s, late p99 %.2f ms, missed %d",
+                      rec["cycle"], g, rec["a_v_deg"], rec["a_v_next_deg"], d,
+                      rec["loop"]["lateness_ms"]["p99"], rec["loop"]["missed_periods"])
+
+    def _summary(self, result: RunResult) -> dict:
+        cyc = result.cycles
+        disp = [c["displacement_bl"] for c in cyc if c["displacement_bl"] is not None]
+        gam = [c["gamma"] for c in cyc if c["gamma"] is not None]
+        loop = getattr(self, "loop", None)
+        return {
+            "cycles": len(cyc),
+            "speed_blc_mean": sum(disp) / len(disp) if disp else None,
+            "gamma_mean": sum(gam) / len(gam) if gam else None,
+            "a_v_deg_mean": sum(c["a_v_deg"] for c in cyc) / len(cyc) if cyc else None,
+            "stop_reason": result.stop_reason,
+            "exit_code": result.exit_code,
+            "ticks": loop.ticks if loop else 0,
+            "overruns": loop.overruns if loop else 0,
+            "missed_periods": loop.missed if loop else 0,
+            "first_tick_unix_s": loop.first_tick_unix_s if loop else None,
+        }
+
+
+class _CycleAccumulator:
+    """Per-cycle raw counts range, A_v means and HAL events."""
+
+    def __init__(self, n_legs: int):
+        self.cmin = [None] * n_legs
+        self.cmax = [None] * n_legs
+        self.sum_target = self.sum_applied = 0.0
+        self.n = 0
+        self.events: list[dict] = []
+
+    def add(self, counts, target: float, applied: float) -> None:
+        self.n += 1
+        self.sum_target += target
+        self.sum_applied += applied
+        cmin, cmax = self.cmin, self.cmax
+        for k, c in enumerate(counts):
+            if c is None:
+                continue
+            if cmin[k] is None or c < cmin[k]:
+                cmin[k] = c
+            if cmax[k] is None or c > cmax[k]:
+                cmax[k] = c
+
+    def mean_target(self) -> float:
+        return self.sum_target / self.n if self.n else 0.0
+
+    def mean_applied(self) -> float:
+        return self.sum_applied / self.n if self.n else 0.0
+
+
+def _event_line(ev: dict) -> str:
+    rest = " ".join(f"{k}={v}" for k, v in ev.items() if k != "kind")
+    return f"{ev.get('kind', 'event')}: {rest}"

@@ -1,0 +1,154 @@
+"""`polypod bench`: performance figures, measured side by side in one run (medians).
+
+Never timing assertions in tests: this prints what the machine does.
+"""
+from __future__ import annotations
+
+import json
+import math
+import statistics
+import subprocess
+import sys
+import time
+
+import boards
+
+EXTRA_BENCHES = ()  # (title, "module:function") pairs; each function(board_name) -> list[str]
+
+
+def register(sub) -> None:
+    p = sub.add_parser("bench", help="print performance figures (tick compute, simulator speed, start-up, memory)")
+    p.add_argument("--board", action="append", default=None, help="board(s) to measure (default: both shipped)")
+    p.add_argument("--quick", action="store_true", help="skip the simulated-hour memory run and the extra benches")
+    p.set_defaults(func=bench)
+
+
+class WallClock:
+    """Real time for compute, virtual time for sleeps: tick compute is measured for real
+    while the loop never waits."""
+
+    def __init__(self):
+        self.skew = 0.0
+
+    def now_s(self) -> float:
+        return time.perf_counter() + self.skew
+
+    def sleep_until(self, deadline_s: float) -> None:
+        self.skew += max(0.0, deadline_s - self.now_s())
+
+
+def firmware_tick(board) -> tuple[float, float]:
+    """Median and p99 (ms) of the firmware's own work per tick: gait, contact ratio,
+    controller, safety, telemetry, with a backend that costs nothing."""
+    from firmware.gait import Gait
+    from firmware.runtime import Firmware
+    from hal.loopback import LoopbackHal
+    gait = Gait(board)
+    ideal = lambda t: [int(s) for s in gait.targets(t, 0.0)[1]]  # noqa: E731
+    hal = LoopbackHal(board, pattern=ideal, clock=WallClock())
+    res = Firmware(board, hal, log=_quiet()).run(20)
+    p50 = statistics.median(c["loop"]["compute_ms"]["p50"] for c in res.cycles)
+    p99 = statistics.median(c["loop"]["compute_ms"]["p99"] for c in res.cycles)
+    return p50, p99
+
+
+def gait_plain_vs_numpy(board, ticks: int = 20000) -> tuple[float, float]:
+    """us per gait sample: the shipped plain-Python Gait.sample vs the same equations in numpy."""
+    import numpy as np
+    from firmware.gait import Gait, coordination_offset_rad
+    g = Gait(board)
+    out, st = [0.0] * (4 * g.n), [False] * (2 * g.n)
+    t0 = time.perf_counter()
+    for k in range(ticks):
+        g.sample(k * 0.01, 0.3, out, st)
+    plain = (time.perf_counter() - t0) / ticks * 1e6
+    lags = np.array(g.lags)
+    coord, d, two_pi = coordination_offset_rad(board.gait.xi, g.n), g.duty, 2 * math.pi
+    t0 = time.perf_counter()
+    for k in range(ticks):
+        tb = g.omega * k * 0.01
+        ph = np.mod(tb - coord - lags, two_pi)
+        stance = ph < two_pi * d
+        leg = np.where(stance, g.leg_amp * np.cos(ph / (2 * d)), -g.leg_amp * np.cos((ph - two_pi * d) / (2 * (1 - d))))
+        np.stack([g.body_amp * np.cos(tb - lags), 0.3 * np.cos(2 * (tb - lags)), leg,
+                  np.where(stance, -g.lift, g.lift)], axis=1).ravel().tolist()
+    vec = (time.perf_counter() - t0) / ticks * 1e6
+    return plain, vec
+
+
+def sim_speed(board, cycles: int = 10) -> float:
+    """Simulated seconds per wall second: firmware + kinematic simulator, R_g 0.32."""
+    from firmware.runtime import Firmware
+    from sim_hal.kinematic import KinematicSim
+    from sim_hal.terrain import make_terrain
+    hal = KinematicSim(board, terrain=make_terrain("rugose:0.32", seed=1), seed=1)
+    t0 = time.perf_counter()
+    Firmware(board, hal, log=_quiet()).run(cycles)
+    return hal.clock.now_s() / (time.perf_counter() - t0)
+
+
+def startup_s() -> float:
+    """Wall time from spawning `polypod run` to its first tick."""
+    t0 = time.time()
+    out = subprocess.run([sys.executable, "-m", "tools.cli", "run", "--cycles", "1", "--json"],
+                         capture_output=True, text=True, check=True).stdout
+    return json.loads(out)["summary"]["first_tick_unix_s"] - t0
+
+
+def rss_over_hour(board) -> tuple[float, float, float]:
+    """RSS (MiB) after 1/10 and all of a simulated hour, and the wall time it took."""
+    from firmware.runtime import Firmware
+    from firmware.telemetry import Telemetry
+    from sim_hal.kinematic import KinematicSim
+    from sim_hal.terrain import make_terrain
+
+    cycles = round(3600 / board.gait.period_s)
+    marks: dict[int, float] = {}
+
+    class Probe(Telemetry):
+        def write(self, kind, record):
+            if kind == "cycle" and record["cycle"] in (cycles // 10, cycles):
+                marks[record["cycle"]] = _rss_mib()
+
+    hal = KinematicSim(board, terrain=make_terrain("rugose:0.32", seed=2), seed=2)
+    t0 = time.perf_counter()
+    Firmware(board, hal, telemetry=Probe(None), log=_quiet()).run(cycles)
+    return marks.get(cycles // 10, math.nan), marks.get(cycles, math.nan), time.perf_counter() - t0
+
+
+def _rss_mib() -> float:
+    with open("/proc/self/statm") as f:
+        pages = int(f.read().split()[1])
+    import resource
+    return pages * resource.getpagesize() / 2**20
+
+
+def _quiet():
+    import logging
+    log = logging.getLogger("polypod.bench")
+    log.setLevel(logging.ERROR)
+    return log
+
+
+def bench(args) -> int:
+    names = args.board or ["centipede12", "centipede8"]
+    for name in names:
+        board = boards.load_board(name)
+        p50, p99 = firmware_tick(board)
+        plain, vec = gait_plain_vs_numpy(board)
+        speed = sim_speed(board)
+        print(f"[{name}] {board.modules} modules at {board.loop.rate_hz:g} Hz")
+        print(f"  firmware tick compute (gait+contact+controller+safety+telemetry): median {p50 * 1e3:.1f} us, "
+              f"p99 {p99 * 1e3:.1f} us (target: median <= 50 us)")
+        print(f"  gait sample: plain Python {plain:.1f} us, numpy {vec:.1f} us (ratio {vec / plain:.1f}x)")
+        print(f"  firmware + kinematic simulator: {speed:.0f} simulated s per wall s (target >= 100)")
+        if not args.quick:
+            r1, r2, wall = rss_over_hour(board)
+            print(f"  simulated hour ({wall:.0f} s wall): RSS {r1:.1f} MiB at 6 min, {r2:.1f} MiB at 60 min")
+            for title, target in EXTRA_BENCHES:
+                mod, fn = target.split(":")
+                import importlib
+                for line in getattr(importlib.import_module(mod), fn)(name):
+                    print(f"  {title}: {line}")
+    print(f"polypod run: first tick {startup_s():.2f} s after start (target <= 0.5 s)")
+    return 0

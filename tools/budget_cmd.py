@@ -1,0 +1,17 @@
+"""`polypod budget`: bytes and wire time of each bus transaction per tick, and the
+highest loop rate the board's buses carry."""
+from __future__ import annotations
+
+from tools.common import add_board_options, load
+
+
+def register(sub) -> None:
+    p = sub.add_parser("budget", help="bus budget per tick and the highest loop rate")
+    add_board_options(p)
+    p.set_defaults(func=budget)
+
+
+def budget(args) -> int:
+    from hal.budget import budget_table
+    print(budget_table(load(args)))
+    return 0

@@ -1,0 +1,88 @@
+"""`polypod run`: walk the robot. The simulator unless --hardware is given: moving
+real motors is always explicit."""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import sys
+import time
+
+from tools.common import add_board_options, load, setup_logging
+
+DEFAULT_TERRAIN = "rugose:0.32"
+
+
+def register(sub) -> None:
+    p = sub.add_parser("run", help="walk the robot (simulated by default)",
+                       description="Walk the robot: by default the 12-legged board in the kinematic simulator on "
+                                   "R_g = 0.32 terrain with contact-ratio feedback, 7 cycles.")
+    add_board_options(p)
+    p.add_argument("--hardware", action="store_true", help="drive the real servos and sensors of the board")
+    p.add_argument("--sim", choices=("kinematic", "physics"), default="kinematic", help="which simulator (default kinematic)")
+    p.add_argument("--terrain", default=None,
+                   help="flat | rugose:RG | composite:RG1@CM,RG2@CM,...,RGk | file:PATH (default rugose:0.32)")
+    p.add_argument("--terrain-file", default=None, metavar="CSV", help="a measured height grid (same as --terrain file:CSV)")
+    p.add_argument("--controller", default=None, help="feedback | open:DEG | model | seek (default: the board's mode)")
+    p.add_argument("--cycles", type=float, default=7, help="gait cycles to walk; 0 = until stopped (default 7)")
+    p.add_argument("--seed", type=int, default=0, help="terrain and sensor-noise seed (simulators)")
+    p.add_argument("--telemetry", default=None, metavar="PATH", help="write JSON-lines telemetry here")
+    p.add_argument("--realtime", action="store_true", help="pace the simulator to the wall clock")
+    p.add_argument("--json", action="store_true", help="print one JSON object (cycles, summary) instead of lines")
+    p.add_argument("--log-level", default="info", choices=("debug", "info", "warning", "error"))
+    p.set_defaults(func=run)
+
+
+def build(args, board):
+    """The HAL the options ask for (kept here so experiments and tests build the same)."""
+    from hal.factory import build_hal
+    if args.hardware:
+        from hal.budget import check_rate
+        check_rate(board)
+        return build_hal(board, "hardware")
+    from sim_hal.terrain import make_terrain
+    spec = f"file:{args.terrain_file}" if args.terrain_file else (args.terrain or DEFAULT_TERRAIN)
+    return build_hal(board, args.sim, terrain=make_terrain(spec, seed=args.seed), seed=args.seed,
+                     realtime=args.realtime)
+
+
+def _notifier():
+    if not os.environ.get("NOTIFY_SOCKET"):
+        return None
+    from tools.sdnotify import Notifier
+    return Notifier.from_env()
+
+
+def run(args) -> int:
+    from firmware.controllers import make_controller
+    from firmware.runtime import Firmware
+    from firmware.telemetry import Telemetry
+
+    board = load(args)
+    if args.hardware and (args.terrain or args.terrain_file or args.realtime or args.sim != "kinematic"):
+        raise ValueError("--terrain, --terrain-file, --sim and --realtime are simulator options; drop them with --hardware")
+    if args.cycles < 0:
+        raise ValueError("--cycles must be >= 0 (0 = until stopped)")
+    log = setup_logging(args.log_level, cycles_to_stderr=args.json)
+    controller = make_controller(board, args.controller)
+    hal = build(args, board)
+    terrain = None if args.hardware else (f"file:{args.terrain_file}" if args.terrain_file else args.terrain or DEFAULT_TERRAIN)
+    info = {"backend": "hardware" if args.hardware else args.sim, "terrain": terrain,
+            "seed": None if args.hardware else args.seed, "argv": sys.argv[1:]}
+    fw = Firmware(board, hal, controller, Telemetry(args.telemetry), _notifier(), log, run_info=info)
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda signum, frame: fw.request_stop(signal.Signals(signum).name))
+    t_start = time.time()
+    result = fw.run(args.cycles or None)
+    if args.json:
+        cycles = [{k: c[k] for k in ("cycle", "gamma", "a_v_deg", "a_v_next_deg", "displacement_bl", "per_leg",
+                                     "faulty_legs")} for c in result.cycles]
+        print(json.dumps({"board": board.name, "controller": controller.name, **info,
+                          "started_unix_s": t_start, "cycles": cycles, "summary": result.summary}))
+    else:
+        s = result.summary
+        speed = "n/a (hardware)" if s["speed_blc_mean"] is None else f"{s['speed_blc_mean']:.3f} BLC"
+        gamma = "n/a" if s["gamma_mean"] is None else f"{s['gamma_mean']:.3f}"
+        print(f"summary: {s['cycles']} cycles, mean speed {speed}, mean gamma {gamma}, "
+              f"overruns {s['overruns']}, stop: {s['stop_reason']}")
+    return result.exit_code
