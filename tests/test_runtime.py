@@ -1,0 +1,177 @@
+"""The firmware lifecycle and the controller loop on a backend with no world."""
+import json
+import math
+
+import pytest
+
+from firmware.controllers import Feedback, OpenLoop, make_controller
+from firmware.gait import Gait
+from firmware.runtime import EXIT_FAULT, Firmware
+from firmware.telemetry import Telemetry, read_telemetry
+from hal.interfaces import CONTACT, NO_CONTACT, UNKNOWN, HalFault
+from hal.loopback import LoopbackHal
+
+
+def ideal(board, drop=()):
+    """The ideal contact pattern, with the legs in `drop` never touching. The gait's
+    time starts when the start-up ramp ends (ramp_s on the loopback clock)."""
+    g = Gait(board)
+
+    def pattern(t):
+        _, stance = g.targets(t - board.loop.ramp_s, 0.0)
+        return [NO_CONTACT if k in drop else (CONTACT if s else NO_CONTACT) for k, s in enumerate(stance)]
+    return pattern
+
+
+def quiet():
+    import logging
+    log = logging.getLogger("polypod.test")
+    log.setLevel(logging.CRITICAL)
+    return log
+
+
+def test_feedback_law_by_hand(board12):
+    fb = Feedback(board12)          # K_p 90 deg, gamma_0 1, cap 50 deg
+    assert math.degrees(fb.update(0.8, 0.0)) == pytest.approx(18.0)
+    assert math.degrees(fb.update(0.2, 0.0)) == pytest.approx(50.0)     # 72 deg clipped to the cap
+    assert fb.update(1.0, 0.3) == 0.0
+    fb2 = Feedback(board12, gamma_0=0.7)
+    assert fb2.update(0.9, 0.2) == 0.0                                   # negative clipped at 0
+    assert fb.update(None, 0.25) == 0.25                                 # no gamma: hold
+
+
+def test_controller_specs(board12):
+    assert isinstance(make_controller(board12), Feedback)
+    c = make_controller(board12, "open:20")
+    assert isinstance(c, OpenLoop) and math.degrees(c.update(0.1, 0.0)) == pytest.approx(20)
+    for bad in ("open:70", "open:x", "pid", "feedback:3"):
+        with pytest.raises(ValueError):
+            make_controller(board12, bad)
+
+
+def test_lifecycle_and_a_v_updates_once_per_cycle(board12, tmp_path):
+    # 3 of 12 legs never touch: gamma = 9/12 -> A_v = 90 (1 - 0.75) = 22.5 deg
+    hal = LoopbackHal(board12, pattern=ideal(board12, drop=(0, 4, 9)))
+    tel = tmp_path / "t.jsonl"
+    res = Firmware(board12, hal, telemetry=Telemetry(str(tel)), log=quiet()).run(3)
+    assert hal.lifecycle == ["configure", "activate", "deactivate", "close"]
+    assert res.exit_code == 0 and res.stop_reason == "completed"
+    g = [c["gamma"] for c in res.cycles]
+    assert g == pytest.approx([0.75, 0.75, 0.75], abs=0.01)
+    assert res.cycles[0]["a_v_deg"] == pytest.approx(0.0)
+    assert res.cycles[0]["a_v_next_deg"] == pytest.approx(22.5, abs=1)
+    assert res.cycles[1]["a_v_deg"] == pytest.approx(22.5, abs=1)
+    assert res.cycles[0]["per_leg"]["L1"] == 0.0 and res.cycles[0]["per_leg"]["L2"] == pytest.approx(1.0, abs=0.02)
+    header, cycles, summary = read_telemetry(str(tel))
+    assert header["board"] == "centipede12" and header["board_sha256"] == board12.board_sha256
+    assert [c["cycle"] for c in cycles] == [1, 2, 3]
+    assert summary["cycles"] == 3 and summary["exit_code"] == 0
+    # the contact map of L1 (never touches) and L2 (ideal: stance half the cycle)
+    assert set(cycles[0]["contact_map"]["L1"]) == {"0"}
+    assert cycles[0]["contact_map"]["L2"].count("1") == pytest.approx(24, abs=1)
+
+
+def test_last_pose_is_neutral_and_ramp_starts_at_present(board12):
+    hal = LoopbackHal(board12)
+    hal.joints.present = [0.2] * 24            # wherever the robot was left
+    written = []
+    real_write = hal.joints.write
+    hal.joints.write = lambda g: (written.append(list(g)), real_write(g))
+    Firmware(board12, hal, log=quiet()).run(1)
+    first_gait, _ = Gait(board12).targets(0.0, 0.0)
+    # the first ramp step is close to the present pose, the ramp ends on the gait's first pose
+    assert max(abs(a - 0.2) for a in written[0]) < 0.01
+    n_ramp = round(board12.loop.ramp_s * board12.loop.rate_hz)
+    assert written[n_ramp - 1] == pytest.approx(first_gait)
+    assert written[-1] == pytest.approx([0.0] * 24)       # stop ramp ends at neutral
+
+
+def test_sensor_fault_holds_a_v(board12):
+    hal = LoopbackHal(board12, pattern=ideal(board12, drop=(0, 1, 2, 3, 4, 5)))  # gamma 0.5
+    fw = Firmware(board12, hal, log=quiet())
+    period_ticks = round(board12.gait.period_s * board12.loop.rate_hz)
+    calls = {"n": 0}
+    real = hal.contacts.read
+
+    def read():
+        calls["n"] += 1
+        r = real()
+        if calls["n"] > 1.5 * period_ticks:           # from mid cycle 2: the chip fails
+            hal.sensor_fault = "chip a: 5 I2C errors"
+            r.states = [UNKNOWN] * 12
+            r.sensor_fault = hal.sensor_fault
+        return r
+    hal.contacts.read = read
+    res = fw.run(3)
+    a = [c["a_v_next_deg"] for c in res.cycles]
+    assert a[0] == pytest.approx(45.0, abs=1)      # 90 (1 - 0.5)
+    assert a[1] == a[0] and a[2] == a[0]           # held while the sensor is in fault
+    assert res.cycles[2]["gamma"] is None
+
+
+def test_hal_fault_stops_safely(board12, tmp_path):
+    hal = LoopbackHal(board12)
+    n = {"w": 0}
+    real = hal.joints.write
+
+    def write(g):
+        n["w"] += 1
+        if n["w"] == 1000:
+            raise HalFault("leg_lift_3 (id 34) silent for 0.50 s", source="leg_lift_3")
+        real(g)
+    hal.joints.write = write
+    tel = tmp_path / "t.jsonl"
+    res = Firmware(board12, hal, telemetry=Telemetry(str(tel)), log=quiet()).run(5)
+    assert res.exit_code == EXIT_FAULT and "leg_lift_3" in res.stop_reason
+    assert hal.lifecycle[-2:] == ["deactivate", "close"]
+    assert len(res.cycles) == 1                    # cycle 1 (ticks 200..799) completed before
+    lines = [json.loads(x) for x in tel.read_text().splitlines()]
+    assert [x["type"] for x in lines] == ["header", "cycle", "event", "summary"]
+    assert lines[2]["source"] == "leg_lift_3"
+
+
+def test_tracking_fault_stops_safely(board12):
+    hal = LoopbackHal(board12)
+    real = hal.joints.write
+
+    def stuck_write(g):
+        real(g)
+        hal.joints.present[6] = 0.0                # leg_yaw_2 never moves
+    hal.joints.write = stuck_write
+    res = Firmware(board12, hal, log=quiet()).run(3)
+    assert res.exit_code == EXIT_FAULT
+    assert "tracking fault: leg_yaw_2" in res.stop_reason
+
+
+def test_stop_request_finishes_tick_then_stops(board12):
+    hal = LoopbackHal(board12)
+    fw = Firmware(board12, hal, log=quiet())
+    real = hal.contacts.read
+    n = {"r": 0}
+
+    def read():
+        n["r"] += 1
+        if n["r"] == 700:
+            fw.request_stop("SIGTERM")
+        return real()
+    hal.contacts.read = read
+    res = fw.run(None)
+    assert res.exit_code == 0 and res.stop_reason == "SIGTERM"
+    assert len(res.cycles) == 1 and hal.lifecycle[-1] == "close"
+
+
+def test_overrun_skips_periods_and_gait_time_follows_deadlines(board12):
+    hal = LoopbackHal(board12)
+    real = hal.joints.write
+    n = {"w": 0}
+
+    def slow_write(g):
+        n["w"] += 1
+        real(g)
+        if n["w"] == 500:
+            hal.clock.t += 0.045                   # one tick takes 45 ms: 4 periods skipped
+    hal.joints.write = slow_write
+    res = Firmware(board12, hal, log=quiet()).run(2)
+    assert res.summary["missed_periods"] == 4 and res.summary["overruns"] == 1
+    assert res.cycles[0]["loop"]["missed_periods"] == 4
+    assert res.cycles[1]["t_s"] == pytest.approx(12.0)
