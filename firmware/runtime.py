@@ -203,9 +203,13 @@ class Firmware:
     def _shutdown(self, goals: list[float]) -> None:
         """Ramp to neutral if the bus still works, then torque off; never raises."""
         hal = self.hal
+        self.final_goals = list(goals)
         try:
             if getattr(self, "loop", None) is not None:
+                self.log.info("stopping (%s): ramp to the neutral pose over %.1f s",
+                              self._stop_reason or "done", self.board.loop.stop_ramp_s)
                 self._ramp(goals, [0.0] * len(goals), self.board.loop.stop_ramp_s)
+                self.final_goals = [0.0] * len(goals)
         except (HalError, OSError) as e:
             self.log.error("stop ramp aborted (%s): torque off now", e)
         for step in (hal.deactivate, hal.close):
@@ -213,6 +217,7 @@ class Firmware:
                 step()
             except (HalError, OSError) as e:
                 self.log.error("%s failed: %s", step.__name__, e)
+        self.log.info("torque off")
 
     # ------------------------------------------------------------ records
     def _warn_overrun(self, t_g: float) -> None:
@@ -280,6 +285,7 @@ class Firmware:
             "overruns": loop.overruns if loop else 0,
             "missed_periods": loop.missed if loop else 0,
             "first_tick_unix_s": loop.first_tick_unix_s if loop else None,
+            "final_goal_deg": [round(math.degrees(g), 3) for g in getattr(self, "final_goals", [])],
         }
 
 

@@ -1,0 +1,332 @@
+"""`polypod experiment NAME`: the paper's experiments repeated on a simulator.
+
+Each experiment prints a table (or `--json`: an object whose `rows` each have `legs`,
+`terrain`, `controller`, the swept value under a name with its unit, `trials`,
+`speed_blc_mean`, `speed_blc_std`, `gamma_mean`), and draws a PNG with `--plot`.
+Defaults follow the paper (README, "Results"). Conditions are paired on the same
+terrains; `diff_blc` / `diff_se_blc` are paired differences against the row's
+baseline (named in `baseline`) with their standard error, `gain` the relative gain.
+"""
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+
+from tools.trials import Trial, default_executor, mean_std, paired_difference, run_all
+
+BOARDS = {8: "centipede8", 12: "centipede12"}
+SWEPT_KEYS = ("a_v_deg", "k_p_deg", "update_every_cycles", "frequency_hz", "vertical_phase_deg", "r_g")
+
+
+@dataclass
+class Condition:
+    fields: dict                      # what the row shows (legs, terrain, controller, swept value, ...)
+    trial: dict                       # Trial keyword arguments except seed
+    baseline: str | None = None       # label of the condition this one is compared with
+    label: str = ""
+    outcomes: list = field(default_factory=list)
+
+
+def _legs(args) -> list[int]:
+    return [int(x) for x in args.legs.split(",")]
+
+
+def _terrain(args, spec: str) -> str:
+    return f"file:{args.terrain_file}" if args.terrain_file else spec
+
+
+def _rg_name(spec: str) -> str:
+    return "flat" if spec == "rugose:0" else spec
+
+
+def cond(args, legs, terrain, controller, cycles, baseline=None, label=None, overrides=(), sim_params=(), **swept):
+    fields = {"legs": legs, "terrain": _rg_name(_terrain(args, terrain)),
+              "controller": controller.split(":")[0], **swept}
+    lab = label or "|".join(f"{k}={v}" for k, v in fields.items()) + f"|{controller}"
+    trial = dict(board=BOARDS[legs], terrain=_terrain(args, terrain), cycles=args.cycles or cycles,
+                 controller=controller, sim=args.sim, overrides=tuple(overrides), sim_params=tuple(sim_params))
+    return Condition(fields, trial, baseline, lab)
+
+
+def measure(conds: list[Condition], args) -> list[dict]:
+    trials = [Trial(seed=args.seed + j, **c.trial) for c in conds for j in range(args.trials)]
+    executor = default_executor(args.workers)
+    try:
+        outcomes = run_all(trials, executor, progress=not args.quiet)
+    finally:
+        if executor is not None:
+            executor.shutdown()
+    by_label = {}
+    for i, c in enumerate(conds):
+        c.outcomes = outcomes[i * args.trials:(i + 1) * args.trials]
+        by_label[c.label] = c
+    rows = []
+    for c in conds:
+        speeds = [o.speed_blc for o in c.outcomes]
+        m, s = mean_std(speeds)
+        g, gs = mean_std([o.gamma_mean for o in c.outcomes])
+        row = {**c.fields, "trials": args.trials, "cycles": c.trial["cycles"], "speed_blc_mean": m,
+               "speed_blc_std": s, "gamma_mean": g, "gamma_std": gs,
+               "a_v_deg_mean": mean_std([o.a_v_deg_mean for o in c.outcomes])[0]}
+        if c.baseline:
+            base = by_label[c.baseline]
+            d, se = paired_difference(speeds, [o.speed_blc for o in base.outcomes])
+            bm = mean_std([o.speed_blc for o in base.outcomes])[0]
+            row.update(baseline=base.label, diff_blc=d, diff_se_blc=se,
+                       gain=d / bm if bm and math.isfinite(bm) and bm > 0 else math.nan,
+                       std_ratio=s / mean_std([o.speed_blc for o in base.outcomes])[1]
+                       if mean_std([o.speed_blc for o in base.outcomes])[1] else math.nan)
+        rows.append(row)
+    return rows
+
+
+# ---------------------------------------------------------------- experiments
+def av_sweep(args):
+    conds = []
+    for legs in _legs(args):
+        for rg in ("0", "0.17", "0.32"):
+            base = None
+            for a in range(0, 51, 10):
+                c = cond(args, legs, f"rugose:{rg}", f"open:{a}", 3, baseline=base, a_v_deg=a)
+                base = base or c.label
+                conds.append(c)
+    return measure(conds, args)
+
+
+def _best_fixed_a_v(args, legs, terrain) -> int:
+    """The best fixed A_v on this terrain from a short sweep on the same seeds."""
+    conds = [cond(args, legs, terrain, f"open:{a}", 3, a_v_deg=a) for a in range(0, 51, 10)]
+    rows = measure(conds, args)
+    return max(rows, key=lambda r: r["speed_blc_mean"])["a_v_deg"]
+
+
+def _controller_comparison(args, terrain, cycles):
+    conds = []
+    for legs in _legs(args):
+        best = _best_fixed_a_v(args, legs, terrain)
+        base = cond(args, legs, terrain, "open:0", cycles, a_v_deg=0)
+        conds.append(base)
+        conds.append(cond(args, legs, terrain, f"open:{best}", cycles, baseline=base.label, a_v_deg=best,
+                          label=f"best-open|{legs}"))
+        for mode in ("feedback", "model", "seek"):
+            conds.append(cond(args, legs, terrain, mode, cycles, baseline=base.label, a_v_deg=None))
+    return measure(conds, args)
+
+
+def feedback(args):
+    return _controller_comparison(args, "rugose:0.32", 7)
+
+
+def composite(args):
+    return _controller_comparison(args, "composite:0.17@30,0.32", 8)
+
+
+def kp_sweep(args):
+    conds, base = [], {}
+    for legs in _legs(args):
+        for kp in range(0, 181, 30):
+            c = cond(args, legs, "rugose:0.32", "feedback", 5, baseline=base.get(legs), k_p_deg=kp,
+                     overrides=(f"controller.k_p_deg={kp}",))
+            base.setdefault(legs, c.label)
+            conds.append(c)
+    return measure(conds, args)
+
+
+def update_rate(args):
+    conds = []
+    for legs in _legs(args):
+        base = None
+        for k in (1, 0.5, 2, 4):   # once per cycle first: the paper's choice is the baseline
+            c = cond(args, legs, "rugose:0.32", "feedback", 8, baseline=base, update_every_cycles=k,
+                     overrides=(f"controller.update_every_cycles={k}",))
+            base = base or c.label
+            conds.append(c)
+    return measure(conds, args)
+
+
+def frequency(args):
+    conds = []
+    for legs in _legs(args):
+        for a in (10, 20, 30):
+            base = None
+            for period in (6.0, 3.0, 1.0):
+                c = cond(args, legs, "rugose:0.17", f"open:{a}", 3, baseline=base, a_v_deg=a,
+                         frequency_hz=round(1 / period, 4), overrides=(f"gait.period_s={period}",))
+                base = base or c.label
+                conds.append(c)
+    return measure(conds, args)
+
+
+def compliance(args):
+    from tools.trials import sim_params_class
+    rigid = sim_params_class(args.sim).rigid_legs_fields()
+    conds = []
+    for legs in _legs(args):
+        for a in range(0, 41, 10):
+            c = cond(args, legs, "rugose:0.32", f"open:{a}", 3, a_v_deg=a, legs_type="compliant")
+            conds.append(c)
+            conds.append(cond(args, legs, "rugose:0.32", f"open:{a}", 3, baseline=c.label, a_v_deg=a,
+                              legs_type="rigid", sim_params=rigid))
+    return measure(conds, args)
+
+
+def vertical_phase(args):
+    conds = []
+    for legs in _legs(args):
+        for rg in ("0", "0.32"):
+            base = None
+            for ph in range(0, 316, 45):
+                c = cond(args, legs, f"rugose:{rg}", "open:20", 3, baseline=base, a_v_deg=20,
+                         vertical_phase_deg=ph, overrides=(f"gait.vertical_phase_deg={ph}",))
+                base = base or c.label
+                conds.append(c)
+    return measure(conds, args)
+
+
+def model_vs_sim(args):
+    """Model 2's gamma against the simulated one over R_g x A_v, and the share of simulated
+    (gamma, v/v_open) cycle points inside Model 1's band."""
+    import numpy as np
+
+    import boards
+    from firmware.models import ContactModel, flat_ground_slip, speed_band
+    conds = []
+    grid_rg = (0.0, 0.08, 0.17, 0.25, 0.32)
+    for legs in _legs(args):
+        for rg in grid_rg:
+            for a in range(0, 51, 10):
+                conds.append(cond(args, legs, f"rugose:{rg:g}", f"open:{a}", 3, a_v_deg=a, r_g=rg))
+    rows = measure(conds, args)
+    for legs in _legs(args):
+        board = boards.load_board(BOARDS[legs])
+        model = ContactModel(board)
+        beta, pr, k = flat_ground_slip(board)
+        mine = [(c, r) for c, r in zip(conds, rows) if r["legs"] == legs]
+        v_open = next(r["speed_blc_mean"] for c, r in mine if r["r_g"] == 0 and r["a_v_deg"] == 0)
+        for c, r in mine:
+            r["gamma_model"] = float(model.gamma(r["r_g"], math.radians(r["a_v_deg"])))
+            pts = [(g, v / v_open) for o in c.outcomes for g, v, _ in o.cycle_points if g is not None and v_open > 0]
+            if pts:
+                band = speed_band(beta, pr, np.array([p[0] for p in pts]), k)
+                inside = [(lo - 1e-9) <= v <= (hi + 1e-9) for (g, v), lo, hi in zip(pts, band.low, band.high)]
+                r["inside_band_share"] = sum(inside) / len(inside)
+            else:
+                r["inside_band_share"] = math.nan
+            r["k"] = k
+    return rows
+
+
+EXPERIMENTS = {
+    "av-sweep": av_sweep, "feedback": feedback, "composite": composite, "kp-sweep": kp_sweep,
+    "update-rate": update_rate, "frequency": frequency, "compliance": compliance,
+    "vertical-phase": vertical_phase, "model-vs-sim": model_vs_sim,
+}
+
+
+# ---------------------------------------------------------------- output
+def format_table(rows: list[dict]) -> str:
+    if not rows:
+        return "(no rows)"
+    keys = [k for k in rows[0] if k not in ("baseline", "cycles", "gamma_std")]
+    for r in rows:
+        keys += [k for k in r if k not in keys and k not in ("baseline", "cycles", "gamma_std")]
+
+    def fmt(v):
+        if v is None:
+            return "-"
+        if isinstance(v, float):
+            return "nan" if not math.isfinite(v) else f"{v:.3f}"
+        return str(v)
+    cols = [[k] + [fmt(r.get(k)) for r in rows] for k in keys]
+    widths = [max(len(x) for x in col) for col in cols]
+    lines = ["  ".join(col[i].rjust(w) for col, w in zip(cols, widths)) for i in range(len(rows) + 1)]
+    return "\n".join(lines)
+
+
+def plot(rows: list[dict], name: str, path: str) -> None:
+    try:
+        import matplotlib
+    except ModuleNotFoundError:
+        raise ValueError("--plot needs matplotlib: pip install 'polypod[plot]'") from None
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    swept = next((k for k in SWEPT_KEYS if any(r.get(k) is not None for r in rows) and
+                  len({r.get(k) for r in rows}) > 1), None)
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    if swept:
+        groups: dict[tuple, list[dict]] = {}
+        for r in rows:
+            key = tuple((k, r[k]) for k in ("legs", "terrain", "controller", "legs_type", "a_v_deg", "r_g")
+                        if k in r and k != swept)
+            groups.setdefault(key, []).append(r)
+        for key, rs in groups.items():
+            ax.errorbar([r[swept] for r in rs], [r["speed_blc_mean"] for r in rs],
+                        yerr=[r["speed_blc_std"] for r in rs], marker="o", capsize=3,
+                        label=", ".join(f"{k}={v}" for k, v in key))
+        ax.set_xlabel(swept)
+    else:
+        labels = [f"{r['legs']} legs {r['controller']}" + (f" {r['a_v_deg']}" if r.get("a_v_deg") is not None else "")
+                  for r in rows]
+        ax.bar(range(len(rows)), [r["speed_blc_mean"] for r in rows], yerr=[r["speed_blc_std"] for r in rows],
+               capsize=3)
+        ax.set_xticks(range(len(rows)), labels, rotation=30, ha="right", fontsize=8)
+    ax.set_ylabel("speed (body lengths per cycle)")
+    ax.set_title(f"polypod experiment {name}")
+    if swept:
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def _default_sim() -> str:
+    import importlib.util
+    return "physics" if importlib.util.find_spec("mujoco") else "kinematic"
+
+
+def register(sub) -> None:
+    p = sub.add_parser("experiment", help="repeat one of the paper's experiments on a simulator",
+                       description="Experiments: " + ", ".join(EXPERIMENTS))
+    p.add_argument("name", choices=sorted(EXPERIMENTS))
+    p.add_argument("--sim", choices=("kinematic", "physics"), default=None,
+                   help="simulator (default: physics when mujoco is installed)")
+    p.add_argument("--trials", type=int, default=None, help="trials per condition (default: the paper's)")
+    p.add_argument("--cycles", type=float, default=None, help="gait cycles per trial (default: the paper's)")
+    p.add_argument("--legs", default=None, help="robots to run: 8, 12 or 8,12 (default: the paper's)")
+    p.add_argument("--seed", type=int, default=1, help="first terrain seed; trial j uses seed + j")
+    p.add_argument("--workers", type=int, default=None, help="processes (default: one per core)")
+    p.add_argument("--terrain-file", default=None, metavar="CSV", help="run on a measured height grid instead")
+    p.add_argument("--json", action="store_true")
+    p.add_argument("--plot", default=None, metavar="PNG")
+    p.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    p.set_defaults(func=experiment)
+
+
+PAPER_TRIALS = {"composite": 5, "kp-sweep": 5, "frequency": 5, "compliance": 5}
+PAPER_LEGS = {"composite": "12", "kp-sweep": "12", "frequency": "12", "compliance": "12", "vertical-phase": "12"}
+
+
+def experiment(args) -> int:
+    args.sim = args.sim or _default_sim()
+    if args.trials is None:
+        args.trials = PAPER_TRIALS.get(args.name, 10)
+    if args.trials < 1 or (args.cycles is not None and args.cycles <= 0):
+        raise ValueError("--trials must be >= 1 and --cycles > 0")
+    args.legs = args.legs or PAPER_LEGS.get(args.name, "8,12")
+    if any(x not in ("8", "12") for x in args.legs.split(",")):
+        raise ValueError("--legs takes 8, 12 or 8,12")
+    rows = EXPERIMENTS[args.name](args)
+    if args.plot:
+        plot(rows, args.name, args.plot)
+    if args.json:
+        print(json.dumps({"experiment": args.name, "sim": args.sim, "trials": args.trials,
+                          "rows": [_jsonable(r) for r in rows]}))
+    else:
+        print(f"experiment {args.name} ({args.sim} simulator, {args.trials} trials per condition)")
+        print(format_table(rows))
+    return 0
+
+
+def _jsonable(r: dict) -> dict:
+    return {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in r.items()}

@@ -1,0 +1,69 @@
+"""`polypod plot TELEMETRY --out DIR`: figures of a run from its telemetry file.
+
+- contact_map.png: each leg's sensed contact over the cycles (the paper's Fig. 4B /
+  11B), with the ideal stance it should follow shaded beneath;
+- gamma_av.png: gamma_s and A_v cycle by cycle (the paper's Fig. 11A).
+"""
+from __future__ import annotations
+
+import os
+
+
+def register(sub) -> None:
+    p = sub.add_parser("plot", help="draw the contact map and the gamma / A_v history of a run")
+    p.add_argument("telemetry", help="a telemetry file written by polypod run --telemetry")
+    p.add_argument("--out", required=True, metavar="DIR", help="folder for the PNG files")
+    p.set_defaults(func=plot_run)
+
+
+def _matplotlib():
+    try:
+        import matplotlib
+    except ModuleNotFoundError:
+        raise ValueError("plotting needs matplotlib: pip install 'polypod[plot]'") from None
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    return plt
+
+
+def plot_run(args) -> int:
+    import numpy as np
+
+    from firmware.telemetry import read_telemetry
+    header, cycles, _ = read_telemetry(args.telemetry)
+    if not header or not cycles:
+        raise ValueError(f"{args.telemetry}: no header or no completed cycle; is it a polypod telemetry file?")
+    plt = _matplotlib()
+    os.makedirs(args.out, exist_ok=True)
+    legs = header["legs"]
+    code = {"1": 1.0, "0": 0.0, "?": np.nan, " ": np.nan}
+    rows = [[code[ch] for c in cycles for ch in c["contact_map"][leg]] for leg in legs]
+    img = np.array(rows)
+    fig, ax = plt.subplots(figsize=(9, 0.35 * len(legs) + 1.5))
+    ax.imshow(img, aspect="auto", interpolation="nearest", cmap="Greys", vmin=0, vmax=1,
+              extent=(0, len(cycles), len(legs) - 0.5, -0.5))
+    ax.set_yticks(range(len(legs)), legs)
+    ax.set_xlabel("gait cycle")
+    ax.set_title(f"sensed contact (black) — {header['board']}, {header.get('terrain') or 'hardware'}")
+    fig.tight_layout()
+    contact_png = os.path.join(args.out, "contact_map.png")
+    fig.savefig(contact_png, dpi=120)
+    plt.close(fig)
+
+    k = [c["cycle"] for c in cycles]
+    fig, ax1 = plt.subplots(figsize=(7, 4))
+    ax1.plot(k, [np.nan if c["gamma"] is None else c["gamma"] for c in cycles], "o-", color="tab:blue")
+    ax1.set_ylabel("gamma_s", color="tab:blue")
+    ax1.set_ylim(0, 1.05)
+    ax1.set_xlabel("gait cycle")
+    ax2 = ax1.twinx()
+    ax2.step(k, [c["a_v_deg"] for c in cycles], where="mid", color="tab:red")
+    ax2.set_ylabel("A_v applied (deg)", color="tab:red")
+    ax1.set_title(f"contact ratio and vertical amplitude — controller {header.get('controller')}")
+    fig.tight_layout()
+    gamma_png = os.path.join(args.out, "gamma_av.png")
+    fig.savefig(gamma_png, dpi=120)
+    plt.close(fig)
+    print(contact_png)
+    print(gamma_png)
+    return 0

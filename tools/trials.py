@@ -1,0 +1,117 @@
+"""Simulated trials for experiments: one trial = one board, terrain, seed and
+controller walked for some cycles. Trials run through a `concurrent.futures`
+executor (processes over the cores by default; any Executor, e.g. Dask's or Ray's,
+can take them past one machine) and are deterministic for a seed.
+
+Conditions are compared on the same terrains: trial j of every condition uses seed
+`base_seed + j` (paired), and differences are reported with the standard error of
+the paired differences.
+"""
+from __future__ import annotations
+
+import logging
+import math
+import os
+import statistics
+import sys
+from concurrent.futures import Executor, ProcessPoolExecutor
+from dataclasses import dataclass, field, replace
+
+
+@dataclass(frozen=True)
+class Trial:
+    board: str
+    terrain: str
+    seed: int
+    cycles: float
+    controller: str = "open:0"
+    sim: str = "kinematic"
+    overrides: tuple[str, ...] = ()
+    sim_params: tuple[tuple[str, object], ...] = ()   # fields of the simulator's params to replace
+    coordination_shift_rad: float = 0.0
+
+
+@dataclass
+class Outcome:
+    trial: Trial
+    speed_blc: float                 # mean forward displacement per cycle, body lengths
+    gamma_mean: float | None
+    a_v_deg_mean: float
+    cycle_points: list[tuple[float | None, float, float]] = field(default_factory=list)  # (gamma, BLC, A_v deg)
+
+
+def sim_params_class(sim: str):
+    if sim == "kinematic":
+        from sim_hal.kinematic import KinematicParams
+        return KinematicParams
+    from sim_hal.physics_params import PhysicsParams
+    return PhysicsParams
+
+
+def run_trial(t: Trial) -> Outcome:
+    import boards
+    from firmware.controllers import make_controller
+    from firmware.gait import Gait
+    from firmware.runtime import Firmware
+    from hal.factory import build_hal
+    from sim_hal.terrain import make_terrain
+
+    board = boards.load_board(t.board, t.overrides)
+    params = replace(sim_params_class(t.sim)(), **dict(t.sim_params)) if t.sim_params else None
+    hal = build_hal(board, t.sim, terrain=make_terrain(t.terrain, seed=t.seed), seed=t.seed, params=params)
+    log = logging.getLogger("polypod.trial")
+    log.setLevel(logging.ERROR)
+    fw = Firmware(board, hal, make_controller(board, t.controller), log=log,
+                  gait=Gait(board, coordination_shift_rad=t.coordination_shift_rad))
+    res = fw.run(t.cycles)
+    if res.exit_code != 0:
+        raise RuntimeError(f"trial {t} stopped: {res.stop_reason}")
+    pts = [(c["gamma"], c["displacement_bl"], c["a_v_deg"]) for c in res.cycles]
+    s = res.summary
+    return Outcome(t, s["speed_blc_mean"], s["gamma_mean"], s["a_v_deg_mean"], pts)
+
+
+def default_executor(workers: int | None = None) -> Executor | None:
+    """Processes over the machine's cores; None (in-process) for one worker."""
+    workers = workers or os.cpu_count() or 1
+    return None if workers == 1 else ProcessPoolExecutor(max_workers=workers)
+
+
+def run_all(trials: list[Trial], executor: Executor | None = None, progress: bool = True) -> list[Outcome]:
+    """Outcomes in the order of `trials`; progress on stderr."""
+    out: list[Outcome | None] = [None] * len(trials)
+    n = len(trials)
+    if executor is None:
+        for k, t in enumerate(trials):
+            out[k] = run_trial(t)
+            _progress(progress, k + 1, n)
+    else:
+        futures = {executor.submit(run_trial, t): k for k, t in enumerate(trials)}
+        from concurrent.futures import as_completed
+        for done, f in enumerate(as_completed(futures), 1):
+            out[futures[f]] = f.result()
+            _progress(progress, done, n)
+    if progress and n:
+        print(file=sys.stderr)
+    return out  # type: ignore[return-value]
+
+
+def _progress(on: bool, k: int, n: int) -> None:
+    if on:
+        print(f"\rtrials {k}/{n}", end="", file=sys.stderr, flush=True)
+
+
+def mean_std(values: list[float]) -> tuple[float, float]:
+    vals = [v for v in values if v is not None and math.isfinite(v)]
+    if not vals:
+        return math.nan, math.nan
+    return statistics.fmean(vals), statistics.stdev(vals) if len(vals) > 1 else 0.0
+
+
+def paired_difference(a: list[float], b: list[float]) -> tuple[float, float]:
+    """Mean of a_j - b_j over paired trials and its standard error."""
+    d = [x - y for x, y in zip(a, b) if x is not None and y is not None]
+    if not d:
+        return math.nan, math.nan
+    se = statistics.stdev(d) / math.sqrt(len(d)) if len(d) > 1 else math.nan
+    return statistics.fmean(d), se
