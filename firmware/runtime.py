@@ -153,6 +153,7 @@ class Firmware:
         slot, closed = 0, 0
         cyc = _CycleAccumulator(self.n_legs)
         sensor_fault_in_window = False
+        win_sum, win_n = 0.0, 0          # applied A_v over the update window
         odo0 = hal.odometry_m()
         gait.sample(0.0, a_v, prev_goals, stance)
         last_k = k0
@@ -169,9 +170,13 @@ class Firmware:
                 slot, closed = slot + 1, closed + 1
                 if closed % self.slots_per_update == 0:
                     gamma = None if sensor_fault_in_window else contact.update_gamma()
-                    a_v = self.controller.update(gamma, a_v)
+                    # no gamma (every sensor faulty or in fault): hold the target A_v; otherwise the
+                    # controller is told the A_v that was in force while gamma was measured
+                    if gamma is not None:
+                        a_v = self.controller.update(gamma, win_sum / win_n if win_n else a_v)
                     blend.set_target(a_v)
                     sensor_fault_in_window = False
+                    win_sum, win_n = 0.0, 0
                 if closed % 2 == 0:
                     odo = hal.odometry_m()
                     rec = self._cycle_record(closed // 2, t_g, cyc, a_v, odo0, odo, prev_goals, present)
@@ -189,6 +194,7 @@ class Firmware:
                 sensor_fault_in_window = True
             contact.add(stance, reading.states, (t_g % gait.period_s) / gait.period_s)
             cyc.add(reading.counts, blend.target_rad, a_applied)
+            win_sum, win_n = win_sum + a_applied, win_n + 1
             self.monitor.check(hal.clock.now_s(), prev_goals, present)
             hal.joints.write(goals)
             goals, prev_goals = prev_goals, goals

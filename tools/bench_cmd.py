@@ -13,7 +13,9 @@ import time
 
 import boards
 
-EXTRA_BENCHES = ()  # (title, "module:function") pairs; each function(board_name) -> list[str]
+EXTRA_BENCHES = (  # (title, "module:function"); each function(board_name) -> list[str]
+    ("models", "firmware.models:bench"),
+)
 
 
 def register(sub) -> None:
