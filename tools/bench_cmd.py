@@ -15,6 +15,7 @@ import boards
 
 EXTRA_BENCHES = (  # (title, "module:function"); each function(board_name) -> list[str]
     ("models", "firmware.models:bench"),
+    ("hardware", "tools.bench_hardware:run"),
 )
 
 

@@ -18,16 +18,29 @@ def load(args) -> boards.Board:
     return boards.load_board(args.board, args.set)
 
 
+class _CurrentStream(logging.StreamHandler):
+    """Writes to whatever sys.stdout / sys.stderr is at the time of the record, so a
+    second in-process `main()` (tests, pytest's capture) never writes to a closed stream."""
+
+    def __init__(self, name: str):
+        super().__init__()
+        self.name_of_stream = name
+
+    def emit(self, record):
+        self.stream = getattr(sys, self.name_of_stream)
+        super().emit(record)
+
+
 def setup_logging(level: str = "info", cycles_to_stderr: bool = False) -> logging.Logger:
     """polypod's log: per-cycle and info lines to stdout (stderr with --json), warnings and errors to stderr."""
     log = logging.getLogger("polypod")
     log.handlers.clear()
     log.propagate = False
     log.setLevel(getattr(logging, level.upper()))
-    out = logging.StreamHandler(sys.stderr if cycles_to_stderr else sys.stdout)
+    out = _CurrentStream("stderr" if cycles_to_stderr else "stdout")
     out.addFilter(lambda r: r.levelno < logging.WARNING)
     out.setFormatter(logging.Formatter("%(message)s"))
-    err = logging.StreamHandler(sys.stderr)
+    err = _CurrentStream("stderr")
     err.setLevel(logging.WARNING)
     err.setFormatter(logging.Formatter("%(levelname)s: %(message)s"))
     log.addHandler(out)

@@ -1,0 +1,168 @@
+"""Bus budget: the bytes and wire time of each transaction of a tick, from a board.
+
+It follows what the backends do (hal.dynamixel, hal.mpr121), per Dynamixel bus:
+one sync write per protocol every tick; one other transaction (the next AX-12A
+round-robin read, which carries the AX health about once a second, or once a second
+the XL430 health sync read in its place); optionally a sync read of XL430 positions.
+Per MPR121 chip: one block read of the electrodes in use. The buses are served one
+after the other in the loop's thread, so their times add. The highest loop rate lets
+the worst tick's bus time take at most BUS_SHARE of the period (the rest is compute
+and scheduling jitter).
+
+Packet sizes (e-manual): 1.0 = FF FF ID LEN INST params CHK (6 + params);
+2.0 = FF FF FD 00 ID LEN LEN INST params CRC CRC (10 + params). 10 bits a byte on
+the wire (start, 8 data, stop). I2C: 9 bits a byte (ACK) plus start, repeated start, stop.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from hal.dynamixel import AX_HEALTH_SIZE, HEALTH_PERIOD_S, MODELS, XL_HEALTH_SIZE, XL_POS_HEALTH_SIZE
+from hal.interfaces import HalConfigError
+
+BUS_SHARE = 0.75
+BITS_PER_UART_BYTE = 10
+
+
+class BusBudgetError(HalConfigError, ValueError):
+    """The loop rate asks more than the buses carry (a ValueError too, for the CLI)."""
+
+
+@dataclass(frozen=True)
+class Transaction:
+    bus: str
+    what: str
+    bytes_out: int
+    bytes_in: int
+    time_ms: float          # wire time plus, for a reply, the bus's latency allowance
+    every_ticks: float      # 1 = every tick; K = once in K ticks (on average)
+    slot: str = ""          # transactions sharing a slot replace each other (worst one counts)
+
+
+def sync_write1(n: int, size: int) -> int:
+    return 8 + n * (1 + size)
+
+
+def sync_write2(n: int, size: int) -> int:
+    return 14 + n * (1 + size)
+
+
+def read1(size: int) -> tuple[int, int]:
+    return 8, 6 + size
+
+
+def sync_read2(n: int, size: int) -> tuple[int, int]:
+    return 14 + n, n * (11 + size)
+
+
+def i2c_block_read_bits(n: int) -> int:
+    # S, address+W, register, Sr, address+R, n data bytes, P (each byte 8 bits + ACK)
+    return 1 + 9 + 9 + 1 + 9 + 9 * n + 1
+
+
+def _uart_ms(n_bytes: int, baud: int) -> float:
+    return n_bytes * BITS_PER_UART_BYTE / baud * 1e3
+
+
+def transactions(board, sync_read_xl: bool = False) -> list[Transaction]:
+    rate = board.loop.rate_hz
+    health_every = max(1.0, HEALTH_PERIOD_S * rate)
+    out: list[Transaction] = []
+    for bus in board.buses:
+        joints = [j for j in board.joints if j.bus == bus.name]
+        ax = [j for j in joints if MODELS[j.model].protocol == 1]
+        xl = [j for j in joints if MODELS[j.model].protocol == 2]
+        lat = bus.latency_ms
+
+        def add(what, b_out, b_in, every, slot=""):
+            t = _uart_ms(b_out + b_in, bus.baud) + (lat if b_in else 0.0)
+            out.append(Transaction(bus.name, what, b_out, b_in, t, every, slot))
+
+        if ax:
+            add(f"1.0 sync write, {len(ax)} AX-12A goals", sync_write1(len(ax), 2), 0, 1)
+        if xl:
+            add(f"2.0 sync write, {len(xl)} XL430 goals", sync_write2(len(xl), 4), 0, 1)
+        if xl and sync_read_xl:
+            add(f"2.0 sync read, {len(xl)} XL430 positions", *sync_read2(len(xl), 4), 1)
+            add(f"  same, with voltage and temperature", *sync_read2(len(xl), XL_POS_HEALTH_SIZE), health_every,
+                "xlpos")
+        if ax:
+            add("1.0 read, one AX-12A position (round-robin)", *read1(2), 1, "other")
+            add("  same, with its voltage and temperature", *read1(AX_HEALTH_SIZE),
+                max(health_every, len(ax)) / len(ax), "other")
+        if xl and not sync_read_xl:
+            add(f"2.0 sync read, {len(xl)} XL430 voltage and temperature", *sync_read2(len(xl), XL_HEALTH_SIZE),
+                health_every, "other")
+    s = board.sensors
+    for chip in s.chips:
+        es = [leg.electrode for leg in board.legs if leg.chip == chip.name]
+        if not es:
+            continue
+        n = 2 * (max(es) - min(es) + 1)
+        t = i2c_block_read_bits(n) / s.i2c_clock_hz * 1e3
+        out.append(Transaction("i2c", f"MPR121 {chip.name} (0x{chip.address:02X}) block read, {n} bytes",
+                               2, n, t, 1))
+    return out
+
+
+def worst_tick_ms(board, sync_read_xl: bool = False) -> dict[str, float]:
+    """Bus time of the worst tick, per bus: every-tick work plus the worst of each slot."""
+    per_bus: dict[str, float] = {}
+    slots: dict[tuple[str, str], float] = {}
+    for t in transactions(board, sync_read_xl):
+        if t.slot:
+            key = (t.bus, t.slot)
+            slots[key] = max(slots.get(key, 0.0), t.time_ms)
+        elif t.every_ticks <= 1:
+            per_bus[t.bus] = per_bus.get(t.bus, 0.0) + t.time_ms
+        else:
+            per_bus.setdefault(t.bus, 0.0)
+    for (bus, slot), ms in slots.items():
+        if slot == "xlpos":   # replaces the plain XL position sync read on its tick
+            plain = next(t.time_ms for t in transactions(board, sync_read_xl)
+                         if t.bus == bus and "XL430 positions" in t.what)
+            ms -= plain
+        per_bus[bus] = per_bus.get(bus, 0.0) + ms
+    return per_bus
+
+
+def max_rate_hz(board, sync_read_xl: bool = False) -> float:
+    total_ms = sum(worst_tick_ms(board, sync_read_xl).values())
+    return math.inf if total_ms <= 0 else BUS_SHARE * 1e3 / total_ms
+
+
+def budget_table(board, sync_read_xl: bool = False) -> str:
+    rate = board.loop.rate_hz
+    lines = [f"bus budget of {board.name} at loop.rate_hz = {rate:g} (period {1e3 / rate:.2f} ms)",
+             f"{'bus':<5} {'transaction':<52} {'out B':>6} {'in B':>5} {'ms':>6}  how often"]
+    for t in transactions(board, sync_read_xl):
+        often = "every tick" if t.every_ticks <= 1 else f"1 tick in {t.every_ticks:.0f}"
+        if t.slot == "other" and t.every_ticks <= 1:
+            often = "every tick (the slot)"
+        lines.append(f"{t.bus:<5} {t.what:<52} {t.bytes_out:>6} {t.bytes_in:>5} {t.time_ms:>6.2f}  {often}")
+    worst = worst_tick_ms(board, sync_read_xl)
+    total = sum(worst.values())
+    for bus in board.buses:
+        if bus.name in worst:
+            lines.append(f"  {bus.name}: {bus.baud} baud, {bus.latency_ms:g} ms latency allowance a reply")
+    lines.append(f"  i2c: {board.sensors.i2c_clock_hz / 1e3:g} kHz")
+    lines.append("worst tick: " + ", ".join(f"{b} {ms:.2f} ms" for b, ms in worst.items())
+                 + f" = {total:.2f} ms of a {1e3 / rate:.2f} ms period ({100 * total * rate / 1e3:.0f} %)")
+    mx = max_rate_hz(board, sync_read_xl)
+    lines.append(f"highest loop rate: {mx:.0f} Hz (buses at most {100 * BUS_SHARE:.0f} % of a period)")
+    return "\n".join(lines)
+
+
+def check_rate(board, sync_read_xl: bool = False) -> None:
+    """Refuse, in one line with the numbers, a loop rate the buses cannot carry."""
+    mx = max_rate_hz(board, sync_read_xl)
+    rate = board.loop.rate_hz
+    if rate > mx:
+        worst = worst_tick_ms(board, sync_read_xl)
+        total = sum(worst.values())
+        raise BusBudgetError(
+            f"{board.name}: loop.rate_hz = {rate:g} needs {total:.2f} ms of bus time a tick ("
+            + ", ".join(f"{b} {ms:.2f} ms" for b, ms in worst.items())
+            + f") but a {1e3 / rate:.2f} ms period allows {BUS_SHARE * 1e3 / rate:.2f} ms: the buses carry at most "
+            f"{mx:.0f} Hz; lower loop.rate_hz or raise the baud / sensors.i2c_clock_hz (polypod budget shows the table)")

@@ -1,0 +1,60 @@
+"""Device emulators for the tests: a Dynamixel bus over a pseudo-terminal
+(`dynamixel_emulator`) and a register-level MPR121 behind the smbus2 call surface
+(`mpr121_model`). Neither shares code with the drivers in hal/."""
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+
+def board_file(directory, device: str, base: str = "centipede12", calibration: str | None = None,
+               edit=None, filename: str = "hw.toml") -> Path:
+    """A copy of a shipped board whose Dynamixel bus is `device` (e.g. an emulator's pty).
+
+    `calibration`: text of a calibration file written beside it; `edit(text) -> text`
+    for further changes."""
+    import boards
+    text = (boards.BOARDS_DIR / f"{base}.toml").read_text()
+    text, n = re.subn(r'(?m)^device = "[^"]*"', f'device = "{device}"', text)
+    if n == 0:
+        raise ValueError(f"{base}.toml has no bus device line to replace")
+    if edit:
+        text = edit(text)
+    path = Path(directory) / filename
+    path.write_text(text)
+    if calibration is not None:
+        path.with_name(path.stem + ".calibration.toml").write_text(calibration)
+    return path
+
+
+class ManualClock:
+    """A HAL clock the test moves by hand (budgets and health periods run on it)."""
+
+    def __init__(self, start_s: float = 100.0):
+        self.t = start_s
+
+    def now_s(self) -> float:
+        return self.t
+
+    def sleep_until(self, deadline_s: float) -> None:
+        self.t = max(self.t, deadline_s)
+
+    def advance(self, dt_s: float) -> None:
+        self.t += dt_s
+
+
+# A latency allowance for boards that point at the emulator: the emulator answers from
+# a Python thread on a shared machine, so replies can be late by a scheduling slice.
+EMULATOR_LATENCY_MS = 30.0
+
+
+def emulator_board(directory, device: str, calibration: str | None = None, edit=None, base: str = "centipede12",
+                   filename: str = "hw.toml"):
+    """board_file() with the emulator's latency allowance, loaded."""
+    import boards
+
+    def both(text):
+        text = text.replace("latency_ms = 1.0", f"latency_ms = {EMULATOR_LATENCY_MS}")
+        return edit(text) if edit else text
+    path = board_file(directory, device, base=base, calibration=calibration, edit=both, filename=filename)
+    return boards.load_board(str(path))

@@ -1,0 +1,677 @@
+"""A Dynamixel bus of AX-12A, XL430-W250 and 2XL430-W250 servos behind a pseudo-terminal.
+
+The real dynamixel-sdk opens `emulator.path` (the pty slave) as it would a USB
+adapter; a thread serves the master side. Framing, checksum and CRC-16 below are
+written from the ROBOTIS e-manual and share NO code with the SDK or with
+`hal/dynamixel.py`, so a framing bug on either side shows up as a failed test.
+
+A servo hears a packet only if the pty's current speed (tcgetattr on the slave,
+set by whoever opened it) equals its baud and the packet is in its protocol: a
+baud or protocol scan behaves as on a real bus.
+
+The SDK busy-polls the port while holding the GIL; with Python's default 5 ms
+switch interval this thread would answer 5 ms late. The emulator shortens the
+interval while it runs (and restores it on exit).
+"""
+from __future__ import annotations
+
+import os
+import select
+import sys
+import termios
+import threading
+import time
+import tty
+from collections import Counter
+
+# ------------------------------------------------------------------ framing (e-manual)
+HEADER1 = b"\xff\xff"
+HEADER2 = b"\xff\xff\xfd\x00"
+BROADCAST = 0xFE
+
+PING, READ, WRITE, REG_WRITE, ACTION, RESET, REBOOT = 0x01, 0x02, 0x03, 0x04, 0x05, 0x06, 0x08
+STATUS2, SYNC_READ, SYNC_WRITE, BULK_READ = 0x55, 0x82, 0x83, 0x92
+KIND = {PING: "ping", READ: "read", WRITE: "write", REG_WRITE: "reg_write", ACTION: "action",
+        RESET: "reset", REBOOT: "reboot", SYNC_READ: "sync_read", SYNC_WRITE: "sync_write", BULK_READ: "bulk_read"}
+
+# Protocol 1.0 status error bits
+E1_VOLTAGE, E1_ANGLE, E1_OVERHEAT, E1_RANGE, E1_CHECKSUM, E1_OVERLOAD, E1_INSTRUCTION = (1 << b for b in range(7))
+# Protocol 2.0 status error numbers (low 7 bits) and the alert bit
+E2_RESULT, E2_INSTRUCTION, E2_CRC, E2_RANGE, E2_LENGTH, E2_LIMIT, E2_ACCESS = range(1, 8)
+E2_ALERT = 0x80
+
+
+def checksum1(body: bytes) -> int:
+    """Protocol 1.0: ~(ID + LEN + INST/ERR + params) & 0xFF."""
+    return ~sum(body) & 0xFF
+
+
+def crc16(data: bytes) -> int:
+    """Protocol 2.0 CRC-16: polynomial 0x8005, initial 0, MSB first, no final XOR (bitwise, not a table)."""
+    crc = 0
+    for byte in data:
+        crc ^= byte << 8
+        for _ in range(8):
+            crc = ((crc << 1) ^ 0x8005) if crc & 0x8000 else (crc << 1)
+            crc &= 0xFFFF
+    return crc
+
+
+def stuff(body: bytes) -> bytes:
+    """FF FF FD -> FF FF FD FD inside instruction + parameters."""
+    out = bytearray()
+    for b in body:
+        out.append(b)
+        if b == 0xFD and out[-3:-1] == b"\xff\xff" and len(out) >= 3:
+            out.append(0xFD)
+    return bytes(out)
+
+
+def unstuff(body: bytes) -> bytes:
+    out = bytearray()
+    i = 0
+    while i < len(body):
+        out.append(body[i])
+        if body[i] == 0xFD and out[-3:-1] == b"\xff\xff" and len(out) >= 3 and i + 1 < len(body) and body[i + 1] == 0xFD:
+            i += 1  # drop the stuffed FD
+        i += 1
+    return bytes(out)
+
+
+def packet1(dxl_id: int, inst_or_error: int, params: bytes = b"") -> bytes:
+    body = bytes([dxl_id, len(params) + 2, inst_or_error]) + bytes(params)
+    return HEADER1 + body + bytes([checksum1(body)])
+
+
+def packet2(dxl_id: int, inst: int, params: bytes = b"") -> bytes:
+    payload = stuff(bytes([inst]) + bytes(params))
+    n = len(payload) + 2
+    head = HEADER2 + bytes([dxl_id, n & 0xFF, n >> 8])
+    crc = crc16(head + payload)
+    return head + payload + bytes([crc & 0xFF, crc >> 8])
+
+
+def status2(dxl_id: int, error: int, params: bytes = b"") -> bytes:
+    return packet2(dxl_id, STATUS2, bytes([error]) + bytes(params))
+
+
+def parse(buf: bytes):
+    """One packet from the front of `buf`: (protocol, id, inst, params, ok, consumed),
+    None if more bytes are needed, or ("skip", n) to drop n garbage bytes."""
+    if len(buf) < 2:
+        return None
+    if buf[0] != 0xFF or buf[1] != 0xFF:
+        return ("skip", 1)
+    if len(buf) >= 3 and buf[2] == 0xFD:
+        if len(buf) < 7:
+            return None
+        if buf[3] != 0x00:
+            return ("skip", 1)
+        n = buf[5] | buf[6] << 8
+        if n < 3:
+            return ("skip", 1)
+        total = 7 + n
+        if len(buf) < total:
+            return None
+        crc = buf[total - 2] | buf[total - 1] << 8
+        ok = crc16(bytes(buf[:total - 2])) == crc
+        body = unstuff(bytes(buf[7:total - 2]))
+        return (2, buf[4], body[0], body[1:], ok, total)
+    if len(buf) < 4:
+        return None
+    n = buf[3]
+    if n < 2 or buf[2] == 0xFF:
+        return ("skip", 1)
+    total = 4 + n
+    if len(buf) < total:
+        return None
+    ok = checksum1(bytes(buf[2:total - 1])) == buf[total - 1]
+    return (1, buf[2], buf[4], bytes(buf[5:total - 1]), ok, total)
+
+
+# ------------------------------------------------------------------ control tables (e-manual)
+AX_BAUD = {1: 1_000_000, 3: 500_000, 4: 400_000, 7: 250_000, 9: 200_000, 16: 115_200, 34: 57_600,
+           103: 19_200, 207: 9_600}
+XL_BAUD = {0: 9_600, 1: 57_600, 2: 115_200, 3: 1_000_000, 4: 2_000_000, 5: 3_000_000, 6: 4_000_000, 7: 4_500_000}
+
+
+class AX:
+    MODEL, ID, BAUD, RETURN_DELAY, CW_LIMIT, CCW_LIMIT = 0, 3, 4, 5, 6, 8
+    MIN_VOLTAGE, MAX_VOLTAGE, STATUS_RETURN, ALARM_LED, SHUTDOWN = 12, 13, 16, 17, 18
+    TORQUE_ENABLE, GOAL, SPEED, TORQUE_LIMIT, PRESENT, VOLTAGE, TEMPERATURE = 24, 30, 32, 34, 36, 42, 43
+    REGISTERED, MOVING, SIZE = 44, 46, 50
+    READ_ONLY = set(range(0, 3)) | set(range(36, 47))
+    EEPROM_END = 24
+    TICKS_PER_DEG = 1023 / 300
+    SPEED_DEG_S = 354.0  # no-load at 12 V
+    RESET = {0: 12, 2: 24, 3: 1, 4: 1, 5: 250, 6: 0, 8: 0xFF, 9: 3, 11: 70, 12: 60, 13: 140, 14: 0xFF, 15: 3,
+             16: 2, 17: 0x24, 18: 0x24, 26: 1, 27: 1, 28: 32, 29: 32, 34: 0xFF, 35: 3, 42: 120, 43: 30, 48: 32}
+
+
+class XL:
+    MODEL, ID, BAUD, RETURN_DELAY, DRIVE_MODE, OPERATING_MODE, PROTOCOL = 0, 7, 8, 9, 10, 11, 13
+    HOMING, MAX_POS, MIN_POS, SHUTDOWN, TORQUE_ENABLE, STATUS_RETURN, HW_ERROR = 20, 48, 52, 63, 64, 68, 70
+    REGISTERED = 69
+    PROFILE_ACC, PROFILE_VEL, GOAL, MOVING, PRESENT, VOLTAGE, TEMPERATURE = 108, 112, 116, 122, 132, 144, 146
+    MAX_VOLTAGE, MIN_VOLTAGE = 32, 34
+    SIZE = 147
+    READ_ONLY = set(range(0, 7)) | {69, 70} | set(range(120, 147))
+    EEPROM_END = 64
+    TICKS_PER_DEG = 4095 / 360
+    SPEED_DEG_S = 342.0  # no-load at 11.1 V
+    RESET = {0: 0x24, 1: 0x04, 6: 46, 7: 1, 8: 1, 9: 250, 11: 3, 12: 255, 13: 2, 24: 10, 31: 72, 32: 140,
+             34: 60, 36: 0x75, 37: 0x03, 44: 0x09, 45: 0x01, 48: 0xFF, 49: 0x0F, 63: 0x34, 68: 2, 76: 0xE8,
+             77: 0x03, 78: 100, 80: 0xA0, 81: 0x0F, 84: 0x80, 85: 0x02, 144: 120, 146: 30}
+
+
+MODEL_NUMBER = {"ax12a": 12, "xl430": 1060, "2xl430": 1090}
+
+
+class _Case:
+    """What the axes of one 2XL430 share: baud and protocol type (and the power input)."""
+
+    def __init__(self, baud: int):
+        self.baud = baud
+        self.protocol = 2
+
+
+class Servo:
+    """One servo (one axis of a 2XL430). Tests read and poke `.table` directly."""
+
+    def __init__(self, model: str, dxl_id: int, baud: int, case: _Case | None = None):
+        if model not in MODEL_NUMBER:
+            raise ValueError(f"unknown model {model!r}")
+        self.model = model
+        self.t = AX if model == "ax12a" else XL
+        self.model_number = MODEL_NUMBER[model]
+        self.table = bytearray(self.t.SIZE)
+        for addr, v in self.t.RESET.items():
+            self.table[addr] = v
+        self.table[0], self.table[1] = self.model_number & 0xFF, self.model_number >> 8
+        self.table[self.t.ID] = dxl_id
+        self._case = case or _Case(baud)
+        self._set_baud_register(baud)
+        self.silent = False
+        self._drops = 0
+        self._hw_error = 0
+        self._registered: tuple[int, bytes] | None = None
+        self.goal_history: list[tuple[float, int]] = []
+        self.refused_goals: list[int] = []     # goals outside the servo's limits (not applied)
+        self.torque_history: list[tuple[float, int]] = []   # (time, torque enable written)
+        self._pos = float(self.centre_ticks)
+        self._t_last = time.monotonic()
+        self._set(self.t.GOAL, self.psize, self.centre_ticks)
+        self._store_present()
+
+    # ---- identity
+    @property
+    def id(self) -> int:
+        return self.table[self.t.ID]
+
+    @property
+    def protocol(self) -> int:
+        return 1 if self.model == "ax12a" else (1 if self._case.protocol == 1 else 2)
+
+    @property
+    def baud(self) -> int:
+        return self._case.baud
+
+    @baud.setter
+    def baud(self, value: int) -> None:
+        self._set_baud_register(value)
+
+    def _set_baud_register(self, baud: int) -> None:
+        codes = AX_BAUD if self.model == "ax12a" else XL_BAUD
+        for code, bps in codes.items():
+            if bps == baud:
+                self.table[self.t.BAUD] = code
+                self._case.baud = baud
+                return
+        raise ValueError(f"{self.model} has no baud code for {baud}")
+
+    @property
+    def psize(self) -> int:
+        return 2 if self.model == "ax12a" else 4
+
+    @property
+    def centre_ticks(self) -> int:
+        return 512 if self.model == "ax12a" else 2048
+
+    # ---- test controls
+    def drop_replies(self, n: int) -> None:
+        """Execute the next n instructions addressed to this servo but send no reply."""
+        self._drops += n
+
+    @property
+    def hardware_error(self) -> int:
+        """AX: status error bits (0 voltage, 2 overheat, 5 overload). XL: hardware error
+        status bits (0 voltage, 2 overheat, 3 encoder, 4 shock, 5 overload)."""
+        return self._hw_error
+
+    @hardware_error.setter
+    def hardware_error(self, bits: int) -> None:
+        self._hw_error = bits
+        if self.model == "ax12a":
+            if bits & self.table[AX.SHUTDOWN]:
+                self._set(AX.TORQUE_LIMIT, 2, 0)   # alarm shutdown zeroes the torque limit
+        else:
+            self.table[XL.HW_ERROR] = bits
+            if bits & self.table[XL.SHUTDOWN]:
+                self.table[XL.TORQUE_ENABLE] = 0
+
+    @property
+    def present_ticks(self) -> int:
+        self._advance()
+        return int(round(self._pos))
+
+    @present_ticks.setter
+    def present_ticks(self, ticks: int) -> None:
+        self._pos = float(ticks)
+        self._t_last = time.monotonic()
+        self._store_present()
+
+    @property
+    def goal_ticks(self) -> int:
+        return self._get(self.t.GOAL, self.psize)
+
+    @property
+    def torque_on(self) -> bool:
+        return bool(self.table[self.t.TORQUE_ENABLE])
+
+    # ---- table helpers
+    def _get(self, addr: int, size: int) -> int:
+        return int.from_bytes(self.table[addr:addr + size], "little")
+
+    def _set(self, addr: int, size: int, value: int) -> None:
+        self.table[addr:addr + size] = (value & ((1 << 8 * size) - 1)).to_bytes(size, "little")
+
+    def _advance(self) -> None:
+        """Move toward the goal at the no-load speed while torque is on."""
+        now = time.monotonic()
+        dt, self._t_last = now - self._t_last, now
+        moving = self.torque_on and (self.model != "ax12a" or self._get(AX.TORQUE_LIMIT, 2) > 0)
+        if moving:
+            goal = self._get(self.t.GOAL, self.psize)
+            step = self.t.SPEED_DEG_S * self.t.TICKS_PER_DEG * dt
+            delta = goal - self._pos
+            self._pos = goal if abs(delta) <= step else self._pos + step * (1 if delta > 0 else -1)
+        self._store_present()
+
+    def _store_present(self) -> None:
+        self._set(self.t.PRESENT, self.psize, int(round(self._pos)))
+        if self.model == "ax12a":
+            self.table[AX.MOVING] = int(self._get(AX.GOAL, 2) != int(round(self._pos)))
+        else:
+            self.table[XL.MOVING] = int(self._get(XL.GOAL, 4) != int(round(self._pos)))
+
+    def _voltage_error(self) -> bool:
+        if self.model == "ax12a":
+            v = self.table[AX.VOLTAGE]
+            return not self.table[AX.MIN_VOLTAGE] <= v <= self.table[AX.MAX_VOLTAGE]
+        v = self._get(XL.VOLTAGE, 2)
+        return not self._get(XL.MIN_VOLTAGE, 2) <= v <= self._get(XL.MAX_VOLTAGE, 2)
+
+    def status_error(self) -> int:
+        """Error byte of a status packet (before instruction-specific errors)."""
+        if self.model == "ax12a":
+            return self._hw_error | (E1_VOLTAGE if self._voltage_error() else 0)
+        if self._voltage_error():
+            self.table[XL.HW_ERROR] |= 0x01
+        return E2_ALERT if self.table[XL.HW_ERROR] else 0
+
+    def replies_to(self, inst: int) -> bool:
+        level = self.table[self.t.STATUS_RETURN]
+        if inst == PING:
+            return True
+        if inst == READ or inst == SYNC_READ:
+            return level >= 1
+        return level >= 2
+
+    # ---- instructions: each returns an error code (protocol 1: bits, protocol 2: number)
+    def read(self, addr: int, size: int) -> tuple[int, bytes]:
+        self._advance()
+        if addr + size > self.t.SIZE or size == 0:
+            return (E1_RANGE if self.protocol == 1 else E2_ACCESS), b""
+        return 0, bytes(self.table[addr:addr + size])
+
+    def write(self, addr: int, data: bytes) -> int:
+        """Apply a write as the servo does; returns 0 or the error (protocol's encoding)."""
+        p1 = self.protocol == 1
+        end = addr + len(data)
+        if not data or end > self.t.SIZE or any(a in self.t.READ_ONLY for a in range(addr, end)):
+            return E1_RANGE if p1 else E2_ACCESS
+        if self.model != "ax12a" and addr < XL.EEPROM_END and self.table[XL.TORQUE_ENABLE]:
+            return E2_ACCESS  # EEPROM is locked while torque is on (2.0 servos)
+        goal = self.t.GOAL
+        if addr <= goal < end or addr < goal + self.psize <= end:
+            new = bytearray(self.table[goal:goal + self.psize])
+            for k, b in enumerate(data):
+                if goal <= addr + k < goal + self.psize:
+                    new[addr + k - goal] = b
+            value = int.from_bytes(new, "little")
+            lo, hi = self._limits()
+            if not lo <= value <= hi:
+                self.refused_goals.append(value)
+                return E1_ANGLE if p1 else E2_LIMIT
+        if self.model != "ax12a" and addr <= XL.TORQUE_ENABLE < end and data[XL.TORQUE_ENABLE - addr] \
+                and self.table[XL.HW_ERROR] & self.table[XL.SHUTDOWN]:
+            return E2_RESULT  # shut down by a hardware error: only a reboot clears it
+        self._advance()
+        self.table[addr:end] = data
+        if addr <= goal < end:
+            self.goal_history.append((time.monotonic(), self._get(goal, self.psize)))
+        if addr <= self.t.TORQUE_ENABLE < end:
+            self.torque_history.append((time.monotonic(), self.table[self.t.TORQUE_ENABLE]))
+        return 0
+
+    def _limits(self) -> tuple[int, int]:
+        if self.model == "ax12a":
+            lo, hi = self._get(AX.CW_LIMIT, 2), self._get(AX.CCW_LIMIT, 2)
+            return (lo, hi) if (lo or hi) else (0, 1023)   # both 0: wheel mode, any goal
+        return self._get(XL.MIN_POS, 4), self._get(XL.MAX_POS, 4)
+
+    def after_write(self, addr: int, data: bytes) -> None:
+        """Effects that follow the status reply: baud and protocol changes (shared by a 2XL430's axes)."""
+        end = addr + len(data)
+        siblings = getattr(self._case, "members", (self,))
+        if addr <= self.t.BAUD < end:
+            bps = (AX_BAUD if self.model == "ax12a" else XL_BAUD).get(self.table[self.t.BAUD])
+            if bps:
+                self._case.baud = bps
+                for s in siblings:
+                    s.table[s.t.BAUD] = self.table[self.t.BAUD]
+        if self.model != "ax12a" and addr <= XL.PROTOCOL < end:
+            self._case.protocol = 1 if self.table[XL.PROTOCOL] == 1 else 2
+            for s in siblings:
+                s.table[XL.PROTOCOL] = self.table[XL.PROTOCOL]
+
+    def reboot(self) -> None:
+        self.table[XL.HW_ERROR] = 0
+        self._hw_error = 0
+        self.table[XL.TORQUE_ENABLE] = 0
+        self._advance()
+        self._set(XL.GOAL, 4, int(round(self._pos)))
+
+
+def ax12a(dxl_id: int, baud: int = 1_000_000) -> Servo:
+    return Servo("ax12a", dxl_id, baud)
+
+
+def xl430(dxl_id: int, baud: int = 1_000_000) -> Servo:
+    return Servo("xl430", dxl_id, baud)
+
+
+def two_xl430(id_a: int, id_b: int, baud: int = 1_000_000) -> tuple[Servo, Servo]:
+    """The two axes of one 2XL430-W250: one case, shared baud and protocol type."""
+    case = _Case(baud)
+    a, b = Servo("2xl430", id_a, baud, case), Servo("2xl430", id_b, baud, case)
+    case.members = (a, b)
+    return a, b
+
+
+def servos_for_board(board, baud: int | None = None) -> list[Servo]:
+    """One emulated servo per board joint (2XL430 axes paired within a module)."""
+    out, pending = [], {}
+    for j in board.joints:
+        bps = baud or board.bus(j.bus).baud
+        if j.model == "ax12a":
+            out.append(ax12a(j.id, bps))
+        elif j.model == "xl430":
+            out.append(xl430(j.id, bps))
+        elif j.module in pending:
+            first = pending.pop(j.module)
+            out.extend(two_xl430(first.id, j.id, bps))
+        else:
+            pending[j.module] = j
+    for j in pending.values():           # an unpaired 2XL430 axis: the other axis is unused
+        out.append(two_xl430(j.id, 252 if j.id != 252 else 251, baud or board.bus(j.bus).baud)[0])
+    return out
+
+
+# ------------------------------------------------------------------ the bus
+_SPEEDS = {getattr(termios, f"B{b}"): b for b in (9600, 19200, 38400, 57600, 115200, 230400, 460800, 500000,
+                                                   576000, 921600, 1000000, 1152000, 2000000, 2500000, 3000000,
+                                                   3500000, 4000000) if hasattr(termios, f"B{b}")}
+
+
+# What drain() sends behind the driver's bytes: a 2.0 packet with an unassigned
+# instruction to ID 252, never dispatched to a servo nor counted.
+DRAIN_MARKER = packet2(0xFC, 0x7E, b"drain")
+
+
+class DynamixelEmulator:
+    """Context manager: `with DynamixelEmulator([...]) as emu: PortHandler(emu.path)`."""
+
+    STALE_S = 0.05  # an incomplete packet older than this is garbage: resynchronise
+
+    def __init__(self, servos, switch_interval_s: float = 1e-4):
+        flat = []
+        for s in servos:
+            flat.extend(s if isinstance(s, (tuple, list)) else [s])
+        self.servos: list[Servo] = flat
+        self.transactions: Counter = Counter()
+        self.log: list[tuple[float, int, str, int]] = []   # (time, protocol, kind, id)
+        self.bytes_received = 0
+        self.bytes_sent = 0
+        self.lock = threading.RLock()
+        self._switch = switch_interval_s
+        self._old_switch = None
+        self._thread = None
+        self._drained = threading.Event()
+        self._stop = threading.Event()
+        self.master = self.slave = None
+        self.path = ""
+
+    # ---- lifecycle
+    def __enter__(self) -> "DynamixelEmulator":
+        self.master, self.slave = os.openpty()
+        tty.setraw(self.slave)   # no echo or newline translation before the SDK sets raw mode itself
+        self.path = os.ttyname(self.slave)
+        self._old_switch = sys.getswitchinterval()
+        sys.setswitchinterval(self._switch)
+        self._thread = threading.Thread(target=self._serve, name="dxl-emulator", daemon=True)
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self._stop.set()
+        if self._thread:
+            self._thread.join(timeout=2)
+        for fd in (self.master, self.slave):
+            try:
+                os.close(fd)
+            except OSError:
+                pass
+        if self._old_switch is not None:
+            sys.setswitchinterval(self._old_switch)
+
+    def servo(self, dxl_id: int, protocol: int | None = None) -> Servo:
+        for s in self.servos:
+            if s.id == dxl_id and (protocol is None or s.protocol == protocol):
+                return s
+        raise KeyError(dxl_id)
+
+    def baud_now(self) -> int:
+        """The speed whoever opened the slave set, as the line would carry it."""
+        attrs = termios.tcgetattr(self.slave)
+        return _SPEEDS.get(attrs[5], 0)
+
+    def drain(self, timeout_s: float = 2.0) -> None:
+        """Wait until every byte written to the port so far has been handled (broadcasts
+        get no reply, so a test cannot otherwise know they arrived). A marker packet
+        goes down the same tty queue behind them; when it is parsed, they were too."""
+        self._drained.clear()
+        os.write(self.slave, DRAIN_MARKER)
+        if not self._drained.wait(timeout_s):
+            raise TimeoutError("emulator did not drain")
+
+    def count(self, kind: str, protocol: int | None = None, since: int = 0) -> int:
+        """Instruction packets of a kind (and protocol) in the log from index `since`."""
+        return sum(1 for _, p, k, _ in self.log[since:] if k == kind and (protocol is None or p == protocol))
+
+    # ---- serving
+    def _serve(self) -> None:
+        buf = bytearray()
+        last_rx = time.monotonic()
+        while not self._stop.is_set():
+            r, _, _ = select.select([self.master], [], [], 0.02)
+            now = time.monotonic()
+            if r:
+                try:
+                    data = os.read(self.master, 4096)
+                except OSError:
+                    data = b""
+                if data:
+                    self.bytes_received += len(data)
+                    buf += data
+                    last_rx = now
+            elif buf and now - last_rx > self.STALE_S:
+                del buf[0]
+            while buf:
+                res = parse(buf)
+                if res is None:
+                    break
+                if res[0] == "skip":
+                    del buf[:res[1]]
+                    continue
+                proto, dxl_id, inst, params, ok, n = res
+                if bytes(buf[:n]) == DRAIN_MARKER:
+                    del buf[:n]
+                    self.bytes_received -= n
+                    self._drained.set()
+                    continue
+                del buf[:n]
+                with self.lock:
+                    self._dispatch(proto, dxl_id, inst, params, ok)
+
+    def _send(self, servo: Servo, data: bytes) -> None:
+        if servo._drops > 0:
+            servo._drops -= 1
+            return
+        delay = servo.table[servo.t.RETURN_DELAY] * 2e-6
+        if delay:
+            time.sleep(delay)
+        self.bytes_sent += len(data)
+        os.write(self.master, data)
+
+    def _hearing(self, proto: int) -> list[Servo]:
+        baud = self.baud_now()
+        return [s for s in self.servos if s.baud == baud and s.protocol == proto and not s.silent]
+
+    def _dispatch(self, proto: int, dxl_id: int, inst: int, params: bytes, ok: bool) -> None:
+        kind = KIND.get(inst, f"inst_{inst:#x}")
+        if not ok:
+            kind = "bad_checksum"
+        if dxl_id == BROADCAST and inst == PING and proto == 2:
+            kind = "broadcast_ping"
+        self.transactions[kind] += 1
+        self.log.append((time.monotonic(), proto, kind, dxl_id))
+        hearing = self._hearing(proto)
+        if dxl_id == BROADCAST:
+            targets = hearing
+        else:
+            targets = [s for s in hearing if s.id == dxl_id]
+        if not ok:
+            for s in targets if dxl_id != BROADCAST else ():
+                self._reply(s, proto, E1_CHECKSUM if proto == 1 else E2_CRC, b"", force=True)
+            return
+        if inst == SYNC_WRITE:
+            self._sync_write(proto, params, hearing)
+        elif inst == SYNC_READ and proto == 2:
+            self._sync_read(params, hearing)
+        elif inst == PING:
+            if dxl_id == BROADCAST and proto == 1:
+                return  # Protocol 1.0 never answers a broadcast
+            for s in sorted(targets, key=lambda s: s.id):
+                self._reply(s, proto, s.status_error(), self._ping_data(s, proto), force=True)
+        elif inst == ACTION:
+            for s in targets:
+                if s._registered:
+                    addr, data = s._registered
+                    s._registered = None
+                    s.table[s.t.REGISTERED] = 0
+                    s.write(addr, data)
+                if dxl_id != BROADCAST:
+                    self._reply(s, proto, s.status_error(), b"")
+        elif dxl_id == BROADCAST:
+            for s in targets:
+                if inst == WRITE:
+                    addr, data = self._addr_data(proto, params)
+                    if not s.write(addr, data):
+                        s.after_write(addr, data)
+                elif inst == REBOOT and proto == 2:
+                    s.reboot()
+        else:
+            for s in targets:
+                self._unicast(s, proto, inst, params)
+
+    @staticmethod
+    def _addr_data(proto: int, params: bytes) -> tuple[int, bytes]:
+        if proto == 1:
+            return params[0], params[1:]
+        return params[0] | params[1] << 8, params[2:]
+
+    @staticmethod
+    def _ping_data(s: Servo, proto: int) -> bytes:
+        if proto == 1:
+            return b""
+        return bytes([s.model_number & 0xFF, s.model_number >> 8, s.table[6]])
+
+    def _reply(self, s: Servo, proto: int, error: int, data: bytes, inst: int = WRITE, force: bool = False) -> None:
+        if not force and not s.replies_to(inst):
+            return
+        if proto == 1:
+            self._send(s, packet1(s.id, error, data))
+        else:
+            self._send(s, status2(s.id, error, data))
+
+    def _unicast(self, s: Servo, proto: int, inst: int, params: bytes) -> None:
+        base = s.status_error()
+        if inst == READ:
+            if proto == 1:
+                addr, size = (params[0], params[1]) if len(params) == 2 else (0, 0)
+            else:
+                addr, size = (params[0] | params[1] << 8, params[2] | params[3] << 8) if len(params) == 4 else (0, 0)
+            err, data = s.read(addr, size)
+            self._reply(s, proto, base | err, b"" if err and proto == 2 else data, READ)
+        elif inst in (WRITE, REG_WRITE):
+            addr, data = self._addr_data(proto, params)
+            if inst == REG_WRITE:
+                s._registered = (addr, bytes(data))
+                s.table[s.t.REGISTERED] = 1
+                err = 0
+            else:
+                err = s.write(addr, data)
+            self._reply(s, proto, base | err, b"", WRITE)
+            if not err and inst == WRITE:
+                s.after_write(addr, data)
+        elif inst == REBOOT and proto == 2:
+            self._reply(s, proto, 0, b"", WRITE)
+            s.reboot()
+        else:
+            err = E1_INSTRUCTION if proto == 1 else E2_INSTRUCTION
+            self._reply(s, proto, base | err, b"", WRITE)
+
+    def _sync_write(self, proto: int, params: bytes, hearing: list[Servo]) -> None:
+        if proto == 1:
+            addr, size, rest = params[0], params[1], params[2:]
+        else:
+            addr, size, rest = params[0] | params[1] << 8, params[2] | params[3] << 8, params[4:]
+        by_id = {s.id: s for s in hearing}
+        step = 1 + size
+        for k in range(0, len(rest) - step + 1, step):
+            s = by_id.get(rest[k])
+            if s is not None:
+                data = rest[k + 1:k + step]
+                if not s.write(addr, data):
+                    s.after_write(addr, data)
+
+    def _sync_read(self, params: bytes, hearing: list[Servo]) -> None:
+        addr, size = params[0] | params[1] << 8, params[2] | params[3] << 8
+        by_id = {s.id: s for s in hearing}
+        for dxl_id in params[4:]:            # replies in the order the instruction lists the IDs
+            s = by_id.get(dxl_id)
+            if s is None:
+                continue
+            err, data = s.read(addr, size)
+            self._reply(s, 2, s.status_error() | err, b"" if err else data, SYNC_READ)

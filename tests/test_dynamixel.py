@@ -1,0 +1,503 @@
+"""The Dynamixel backend through the real dynamixel-sdk over a real pseudo-terminal,
+against the emulator (which shares no packet code with the driver).
+
+Expected tick values are worked out by hand from the e-manual's scales:
+AX-12A 1023 ticks over 300 deg (3.41 a degree), centre 512; XL430 4095 ticks over
+360 deg (11.375 a degree), centre 2048; ticks = centre + orientation x (angle + offset).
+"""
+import errno
+import math
+import os
+
+import pytest
+
+import boards
+from hal.dynamixel import MODELS, DynamixelJoints, joint_to_ticks, open_port, ticks_to_joint
+from hal.interfaces import HalConfigError, HalFault
+from tests.emulators import EMULATOR_LATENCY_MS, ManualClock, emulator_board
+from tests.emulators.dynamixel_emulator import DynamixelEmulator, ax12a, servos_for_board, two_xl430, xl430
+
+# offsets chosen so that no limit falls on a half tick
+CALIBRATION = """
+[offsets_deg]
+body_yaw_1 = 1.0
+leg_yaw_2 = -3.0
+"""
+BOARD12 = boards.load_board("centipede12")
+AX_IDS = [j.id for j in BOARD12.joints if j.model == "ax12a"]
+XL_IDS = [j.id for j in BOARD12.joints if j.model != "ax12a"]
+
+
+def flip_leg_lift_1(text):
+    return text.replace('[joints.leg_lift_1]\nmodel = "ax12a"\nbus = "dxl"\nid = 14\norientation = 1',
+                        '[joints.leg_lift_1]\nmodel = "ax12a"\nbus = "dxl"\nid = 14\norientation = -1')
+
+
+class Events(list):
+    def __call__(self, kind, **data):
+        self.append({"kind": kind, **data})
+
+    def kinds(self, kind):
+        return [e for e in self if e["kind"] == kind]
+
+
+@pytest.fixture
+def emu():
+    with DynamixelEmulator(servos_for_board(BOARD12)) as e:
+        yield e
+
+
+@pytest.fixture
+def board(emu, tmp_path):
+    return emulator_board(tmp_path, emu.path, calibration=CALIBRATION, edit=flip_leg_lift_1)
+
+
+def make_joints(board, clock=None, **kw):
+    ev = Events()
+    j = DynamixelJoints(board, clock or ManualClock(), ev, **kw)
+    return j, ev
+
+
+@pytest.fixture
+def live(board, emu):
+    """Configured and activated backend on a manual clock; closed after the test."""
+    clock = ManualClock()
+    j, ev = make_joints(board, clock)
+    j.configure()
+    j.activate()
+    j.read()                       # the whole pose, once
+    yield j, ev, clock
+    j.deactivate()
+    j.close()
+
+
+def tick(j, clock, goals=None, dt=0.01):
+    clock.advance(dt)
+    present = j.read()
+    j.write(goals or [0.0] * 24)
+    return present
+
+
+# ------------------------------------------------------------------ angles and ticks
+def joint(model, orientation=1, offset_deg=0.0, lo=-45.0, hi=45.0):
+    return boards.Joint("j", "leg_yaw", 1, model, "dxl", 1, orientation, math.radians(lo), math.radians(hi),
+                        math.radians(offset_deg))
+
+
+@pytest.mark.parametrize("model, orientation, offset_deg, angle_deg, ticks, clamped", [
+    ("ax12a", 1, 0.0, 0.0, 512, False),
+    ("ax12a", 1, 0.0, 30.0, 614, False),        # 512 + 102.3
+    ("ax12a", 1, 0.0, -45.0, 359, False),       # 512 - 153.45 = 358.55
+    ("ax12a", -1, -3.0, 20.0, 454, False),      # 512 - 17 x 3.41 = 454.03
+    ("ax12a", 1, 0.0, 60.0, 665, True),         # clamped to 45: 665.45
+    ("xl430", 1, 0.0, 0.0, 2048, False),
+    ("xl430", -1, 1.0, 10.0, 1923, False),      # 2048 - 11 x 11.375 = 1922.875
+    ("2xl430", 1, 0.0, -30.0, 1707, False),     # 2048 - 341.25 = 1706.75
+    ("2xl430", 1, 0.0, -90.0, 1536, True),      # clamped to -45: 2048 - 511.875
+])
+def test_joint_angles_to_ticks_by_hand(model, orientation, offset_deg, angle_deg, ticks, clamped):
+    j = joint(model, orientation, offset_deg)
+    assert joint_to_ticks(j, math.radians(angle_deg)) == (ticks, clamped)
+
+
+def test_ticks_back_to_joint_angles():
+    j = joint("ax12a", -1, -3.0)
+    assert math.degrees(ticks_to_joint(j, 454)) == pytest.approx(58 / 3.41 + 3.0, abs=1e-9)   # 20.01 deg
+    assert math.degrees(ticks_to_joint(joint("xl430"), 2048 + 1024)) == pytest.approx(90.0 * 4096 / 4095, abs=1e-9)
+
+
+def test_model_table():
+    assert (MODELS["ax12a"].number, MODELS["xl430"].number, MODELS["2xl430"].number) == (12, 1060, 1090)
+    assert (MODELS["ax12a"].protocol, MODELS["2xl430"].protocol) == (1, 2)
+    assert (MODELS["ax12a"].goal_addr, MODELS["xl430"].goal_addr) == (30, 116)
+    assert (MODELS["ax12a"].centre_ticks, MODELS["xl430"].centre_ticks) == (512, 2048)
+
+
+# ------------------------------------------------------------------ opening the port
+def test_missing_serial_device_is_one_line(tmp_path):
+    with pytest.raises(HalConfigError) as e:
+        open_port(str(tmp_path / "ttyUSB9"), 1_000_000, 1.0, "dxl")
+    msg = str(e.value)
+    assert "\n" not in msg and "ttyUSB9 not found" in msg and "buses.dxl.device" in msg
+
+
+def test_permission_denied_names_the_dialout_group(monkeypatch, tmp_path):
+    import serial
+    dev = tmp_path / "ttyUSB0"
+    dev.write_text("")
+
+    def denied(*a, **k):   # what pyserial raises for a device the user may not open
+        raise serial.SerialException(errno.EACCES, f"could not open port {dev}: [Errno 13] Permission denied")
+    monkeypatch.setattr(serial, "Serial", denied)
+    with pytest.raises(HalConfigError) as e:
+        open_port(str(dev), 1_000_000, 1.0, "dxl")
+    msg = str(e.value)
+    assert "\n" not in msg and "permission denied" in msg and "dialout" in msg and str(dev) in msg
+
+
+def test_busy_port_is_one_line(emu):
+    first = open_port(emu.path, 1_000_000, 1.0, "dxl")
+    try:
+        with pytest.raises(HalConfigError) as e:
+            open_port(emu.path, 1_000_000, 1.0, "dxl")
+        assert "busy" in str(e.value) and emu.path in str(e.value) and "\n" not in str(e.value)
+    finally:
+        first.close()
+
+
+def test_packet_timeouts_come_from_baud_and_latency(emu):
+    port = open_port(emu.path, 1_000_000, 1.0)
+    try:
+        port.port.setPacketTimeout(8)            # an AX read of 2 bytes: 8-byte reply
+        # 2 x 8 bytes x 10 us + unconfigured return delay 0.508 ms + 1 ms latency
+        assert port.port.packet_timeout == pytest.approx(0.16 + 0.508 + 1.0)
+        port.port.return_delay_ms = 0.0
+        port.port.setPacketTimeout(8)
+        assert port.port.packet_timeout == pytest.approx(1.16)
+        port.set_baud(57_600)
+        port.port.setPacketTimeout(8)
+        assert port.port.packet_timeout == pytest.approx(2 * 8 * 10 / 57.6 + 1.0)
+    finally:
+        port.close()
+
+
+def test_dxlport_for_the_calibration_tool(emu):
+    port = open_port(emu.path, 1_000_000, EMULATOR_LATENCY_MS)
+    try:
+        assert port.ping(13, 1) == 12 and port.ping(11, 2) == 1090 and port.ping(99, 2) is None
+        assert port.broadcast_ping() == {i: 1090 for i in sorted(XL_IDS)}
+        assert port.read(13, 1, 36, 2) == 512
+        assert port.write(13, 1, 25, 1, 1) is True and emu.servo(13).table[25] == 1
+        assert port.read(11, 2, 132, 4) == 2048
+        # an error reply has no data: the SDK would hand back its CRC as the value
+        assert port.read_status(11, 2, 150, 2) == (None, 7)
+        with pytest.raises(ValueError, match="stuffing"):
+            port.write(11, 2, 20, 4, 0xFDFFFF00)    # bytes 00 FF FF FD: the SDK would send it unstuffed
+        port.set_timeout_ms(5.0)
+        port.port.setPacketTimeout(100)
+        assert port.port.packet_timeout == 5.0
+    finally:
+        port.close()
+
+
+# ------------------------------------------------------------------ configure
+def test_missing_servos_listed_in_one_error(tmp_path):
+    servos = [s for s in servos_for_board(BOARD12) if s.id not in (23, 54)]
+    with DynamixelEmulator(servos) as emu:
+        b = emulator_board(tmp_path, emu.path, filename="missing.toml")
+        j, _ = make_joints(b)
+        with pytest.raises(HalConfigError) as e:
+            j.configure()
+    msg = str(e.value)
+    assert "\n" not in msg
+    assert "no answer from ID 23 (leg_yaw_2), ID 54 (leg_lift_5)" in msg
+    assert "answered: 11, 12, 13, 14, 21, 22, 24, 31" in msg and "53, 61, 62, 63, 64" in msg
+
+
+@pytest.mark.parametrize("joint_name, fitted, said, number", [
+    ("body_yaw_3", "xl430", "2xl430", 1060),
+    ("body_pitch_3", "2xl430", "xl430", 1090),
+    ("leg_yaw_3", "ax18a", "ax12a", 18),
+])
+def test_model_mismatch_names_the_joint_and_both_models(tmp_path, joint_name, fitted, said, number):
+    jt = BOARD12.joint(joint_name)
+    servos = [s for s in servos_for_board(BOARD12) if s.id != jt.id]
+    if fitted == "ax18a":
+        other = ax12a(jt.id)
+        other.model_number = 18
+        other.table[0] = 18
+    elif fitted == "xl430":
+        other = xl430(jt.id)
+    else:
+        other = two_xl430(jt.id, 250)[0]
+    servos.append(other)
+
+    def declare(text):
+        if said == "xl430":
+            return text.replace(f'[joints.{joint_name}]\nmodel = "2xl430"', f'[joints.{joint_name}]\nmodel = "xl430"')
+        return text
+    with DynamixelEmulator(servos) as emu:
+        b = emulator_board(tmp_path, emu.path, edit=declare)
+        assert b.joint(joint_name).model == said
+        j, _ = make_joints(b)
+        with pytest.raises(HalConfigError) as e:
+            j.configure()
+    msg = str(e.value)
+    assert "\n" not in msg and joint_name in msg and f"model {number}" in msg
+    assert f"board says {said} (" in msg and "fix joints" in msg
+
+
+def test_configure_writes_the_board_settings(board, emu):
+    xl11 = emu.servo(11)
+    xl11.table[64] = 1                            # torque left on: EEPROM locked until torque off
+    xl11.table[11] = 4                            # extended position mode from an earlier tool
+    xl11.table[20:24] = (100).to_bytes(4, "little")
+    j, _ = make_joints(board)
+    j.configure()
+    try:
+        ax = emu.servo(23)                        # leg_yaw_2, offset -3 deg: -48..42 deg
+        assert (ax.table[5], ax.table[16], ax.table[24]) == (0, 2, 0)
+        assert (ax._get(6, 2), ax._get(8, 2), ax._get(32, 2)) == (348, 655, 0)   # 512 - 163.68, 512 + 143.22
+        lift1 = emu.servo(14)                     # orientation -1, +-75 deg: 256.25 and 767.75
+        assert (lift1._get(6, 2), lift1._get(8, 2)) == (256, 768)
+        yaw1 = emu.servo(11)                      # offset +1: -59..61 deg
+        assert (yaw1.table[9], yaw1.table[68], yaw1.table[64], yaw1.table[11], yaw1.table[10]) == (0, 2, 0, 3, 0)
+        assert yaw1._get(20, 4) == 0
+        assert (yaw1._get(52, 4), yaw1._get(48, 4)) == (1377, 2742)              # 2048 - 671.125, + 693.875
+        assert (yaw1._get(108, 4), yaw1._get(112, 4)) == (0, 0)
+        pitch = emu.servo(32)                     # +-55 deg: 2048 -+ 625.625
+        assert (pitch._get(52, 4), pitch._get(48, 4)) == (1422, 2674)
+    finally:
+        j.close()
+
+
+def test_usb_latency_timer_above_1ms_is_warned_with_the_fix(emu, tmp_path):
+    link = tmp_path / "ttyUSB7"
+    os.symlink(emu.path, link)
+    sysfs = tmp_path / "sys"
+    timer = sysfs / "bus" / "usb-serial" / "devices" / "ttyUSB7" / "latency_timer"
+    timer.parent.mkdir(parents=True)
+    timer.write_text("16\n")
+    b = emulator_board(tmp_path, str(link), filename="usb.toml")
+    j, ev = make_joints(b, sysfs_root=str(sysfs))
+    j.configure()
+    j.close()
+    warn = ev.kinds("warning")
+    assert len(warn) == 1 and "16 ms" in warn[0]["message"] and f"echo 1 | sudo tee {timer}" in warn[0]["message"]
+    timer.write_text("1\n")
+    j, ev = make_joints(b, sysfs_root=str(sysfs))
+    j.configure()
+    j.close()
+    assert not ev.kinds("warning")
+
+
+# ------------------------------------------------------------------ activate, write, read
+def test_activate_holds_the_present_pose_then_turns_torque_on(board, emu):
+    ax, xl = emu.servo(13), emu.servo(21)
+    ax.present_ticks = 614                        # leg_yaw_1 at +29.9 deg
+    ax._set(30, 2, 900)                           # a stale goal from an earlier run
+    xl.present_ticks = 2162                       # body_yaw_2 at +10.0 deg
+    j, _ = make_joints(board)
+    j.configure()
+    try:
+        j.activate()
+        assert all(s.torque_on for s in emu.servos)
+        assert ax.goal_ticks == 614 and xl.goal_ticks == 2162
+        for s in (ax, xl):                        # the goal was in place before torque came on
+            t_goal, _ = s.goal_history[-1]
+            t_on, on = s.torque_history[-1]
+            assert on == 1 and t_goal < t_on
+        assert ax.present_ticks == 614            # nothing moved at torque on
+        pose = j.read()                           # the whole pose, at once, for the start-up ramp
+        assert all(p is not None for p in pose)
+        assert math.degrees(pose[board.joint_names.index("leg_yaw_1")]) == pytest.approx(102 / 3.41, abs=1e-6)
+        assert math.degrees(pose[board.joint_names.index("body_yaw_2")]) == pytest.approx(114 / 11.375, abs=1e-6)
+        assert j.read().count(None) == 24         # then: the XL health sync read (no positions) ...
+        assert j.read().count(None) == 23         # ... and one AX a tick
+    finally:
+        j.deactivate()
+        j.close()
+
+
+def test_a_joint_outside_its_limits_refuses_to_activate(board, emu):
+    emu.servo(13).present_ticks = 800             # leg_yaw_1 at +84 deg, limits +-45
+    j, _ = make_joints(board)
+    j.configure()
+    try:
+        with pytest.raises(HalFault) as e:
+            j.activate()
+        assert e.value.source == "leg_yaw_1" and "outside its limits" in str(e.value)
+        assert not any(s.torque_on for s in emu.servos)
+    finally:
+        j.close()
+
+
+def test_one_sync_write_per_protocol_with_goals_by_hand(live, emu, board):
+    j, ev, clock = live
+    n0 = len(emu.log)
+    goals = [math.radians(10.0)] * 24
+    for _ in range(5):
+        j.write(goals)
+    emu.drain()
+    assert emu.count("sync_write", 1, since=n0) == 5 and emu.count("sync_write", 2, since=n0) == 5
+    assert len(emu.log) - n0 == 10                  # and nothing else
+    assert emu.servo(13).goal_ticks == 546        # AX: 512 + 34.1
+    assert emu.servo(23).goal_ticks == 536        # leg_yaw_2, offset -3: 512 + 7 x 3.41 = 535.87
+    assert emu.servo(14).goal_ticks == 478        # orientation -1: 512 - 34.1
+    assert emu.servo(21).goal_ticks == 2162       # XL: 2048 + 113.75
+    assert emu.servo(11).goal_ticks == 2173       # offset +1: 2048 + 125.125
+    assert j.counters["clamps"] == 0
+
+
+def test_targets_outside_limits_are_clamped_and_counted(live, emu, board):
+    j, ev, clock = live
+    goals = [0.0] * 24
+    goals[board.joint_names.index("leg_yaw_1")] = math.radians(80.0)
+    for _ in range(3):
+        j.write(goals)
+    emu.drain()
+    assert emu.servo(13).goal_ticks == 665        # at +45 deg
+    assert emu.servo(13).refused_goals == []
+    assert j.counters["clamps"] == 3 and j.clamps_by_joint["leg_yaw_1"] == 3
+    assert [e["joint"] for e in ev.kinds("clamp")] == ["leg_yaw_1"]
+
+
+def test_round_robin_one_ax_per_tick_and_xl_health_once_a_second(live, emu, board):
+    j, ev, clock = live
+    n0 = len(emu.log)
+    reads_by_tick = []
+    for _ in range(25):
+        present = tick(j, clock)
+        reads_by_tick.append([board.joint_names[k] for k, p in enumerate(present) if p is not None])
+    reads = [(p, kind, i) for _, p, kind, i in emu.log[n0:] if kind != "sync_write"]
+    ax_order = [(1, "read", i) for i in AX_IDS]
+    assert reads[0] == (2, "sync_read", 254)       # XL health: due at the first tick
+    assert reads[1:13] == ax_order and reads[13:25] == ax_order
+    assert len(reads) == 25                         # exactly one other transaction a tick
+    assert reads_by_tick[0] == [] and reads_by_tick[1] == ["leg_yaw_1"] and reads_by_tick[2] == ["leg_lift_1"]
+    clock.advance(1.0)
+    j.read()
+    assert emu.log[-1][1:3] == (2, "sync_read")     # a second later: the XL health again
+    h = j.health()["servos"]
+    assert all(h[n]["voltage_v"] == 12.0 and h[n]["temperature_c"] == 30.0 for n in board.joint_names)
+
+
+def test_xl_positions_by_one_sync_read_when_asked(board, emu):
+    clock = ManualClock()
+    emu.servo(22).present_ticks = 2048 + 91       # body_pitch_2 at +8 deg (held there at activate)
+    j, _ = make_joints(board, clock, sync_read_xl=True)
+    j.configure()
+    j.activate()
+    j.read()
+    try:
+        n0 = len(emu.log)
+        present = tick(j, clock)
+        xl_names = [jt.name for jt in board.joints if jt.model != "ax12a"]
+        got = {board.joint_names[k] for k, p in enumerate(present) if p is not None}
+        assert got == set(xl_names) | {"leg_yaw_1"}
+        assert math.degrees(present[board.joint_names.index("body_pitch_2")]) == pytest.approx(8.0, abs=1e-9)
+        kinds = [k for _, _, k, _ in emu.log[n0:]]
+        assert kinds.count("sync_read") == 1 and kinds.count("read") == 1
+    finally:
+        j.deactivate()
+        j.close()
+
+
+# ------------------------------------------------------------------ faults
+def test_one_dropped_reply_rides_through(live, emu, board):
+    j, ev, clock = live
+    for _ in range(2):                             # past the XL health and leg_yaw_1
+        tick(j, clock)
+    emu.servo(14).drop_replies(1)                  # leg_lift_1, read on the next tick
+    goals = [math.radians(5.0)] * 24
+    seen = []
+    for _ in range(3):
+        present = tick(j, clock, goals)
+        seen.append([board.joint_names[k] for k, p in enumerate(present) if p is not None])
+    assert seen == [[], ["leg_lift_1"], ["leg_yaw_2"]]   # re-read on the next tick, then on with the round
+    assert j.counters["dropped_replies"] == 1
+    assert [e["joint"] for e in ev.kinds("dropped_reply")] == ["leg_lift_1"]
+    emu.drain()
+    assert emu.servo(14).goal_ticks == 495         # orientation -1: 512 - 17.05: goals unaffected
+    assert all(s.goal_ticks == s.goal_history[-1][1] for s in emu.servos)
+
+
+def test_a_servo_silent_past_its_budget_stops_and_is_named(live, emu, board):
+    j, ev, clock = live
+    emu.servo(33).silent = True                    # leg_yaw_3
+    budget = board.bus("dxl").error_budget_s
+    ticks, first_fail = 0, None
+    with pytest.raises(HalFault) as e:
+        for _ in range(200):
+            clock.advance(0.0625)                  # 1/16 s: exact in binary
+            ticks += 1
+            try:
+                j.read()
+            finally:
+                if first_fail is None and j.counters["dropped_replies"]:
+                    first_fail = clock.t
+            j.write([0.0] * 24)
+    assert e.value.source == "leg_yaw_3" and "ID 33" in str(e.value) and "\n" not in str(e.value)
+    assert clock.t - first_fail == budget          # eight retries, one a tick, after the first miss
+    assert j.counters["dropped_replies"] == 9
+    # the loop's safe stop: goals still go out, then torque off everywhere
+    j.write([0.0] * 24)
+    j.deactivate()
+    j.deactivate()
+    emu.drain()
+    assert not any(s.torque_on for s in emu.servos if not s.silent)
+
+
+@pytest.mark.parametrize("policy", ["stop", "log"])
+def test_an_overloaded_ax_is_named_and_handled_per_policy(emu, tmp_path, policy):
+    b = emulator_board(tmp_path, emu.path, edit=lambda t: t.replace('on_servo_error = "stop"',
+                                                                      f'on_servo_error = "{policy}"'))
+    clock = ManualClock()
+    j, ev = make_joints(b, clock)
+    j.configure()
+    j.activate()
+    j.read()
+    try:
+        tick(j, clock)                             # XL health
+        emu.servo(13).hardware_error = 0x20        # leg_yaw_1: overload
+        if policy == "stop":
+            with pytest.raises(HalFault) as e:
+                tick(j, clock)
+            assert e.value.source == "leg_yaw_1" and "overload" in str(e.value)
+        else:
+            tick(j, clock)
+            tick(j, clock)
+        errs = ev.kinds("servo_error")
+        assert len(errs) == 1 and errs[0]["joint"] == "leg_yaw_1" and errs[0]["errors"] == ["overload"]
+        assert j.health()["servos"]["leg_yaw_1"]["errors"] == ["overload"]
+    finally:
+        j.deactivate()
+        j.close()
+
+
+def test_an_overheated_xl_is_named_from_its_hardware_error_register(live, emu):
+    j, ev, clock = live
+    emu.servo(31).hardware_error = 0x04            # body_yaw_3: overheat
+    with pytest.raises(HalFault) as e:
+        tick(j, clock)                             # the XL health sync read sees the alert bit
+    assert e.value.source == "body_yaw_3" and "overheat" in str(e.value)
+
+
+def test_input_voltage_below_the_board_minimum(live, emu):
+    j, ev, clock = live
+    emu.servo(14).table[42] = 91                   # leg_lift_1 at 9.1 V (its own limit is 6.0 V)
+    tick(j, clock)
+    tick(j, clock)
+    with pytest.raises(HalFault) as e:
+        tick(j, clock)
+    assert e.value.source == "leg_lift_1" and "9.1 V below 9.5 V" in str(e.value)
+
+
+def test_two_buses_each_get_their_own_sync_writes_and_reads(tmp_path):
+    ax_servos = [s for s in servos_for_board(BOARD12) if s.model == "ax12a"]
+    xl_servos = [s for s in servos_for_board(BOARD12) if s.model != "ax12a"]
+    with DynamixelEmulator(ax_servos) as legs, DynamixelEmulator(xl_servos) as body:
+        def split(text):
+            text = text.replace("[sensors]", f'[buses.body]\ndevice = "{body.path}"\nlatency_ms = '
+                                f'{EMULATOR_LATENCY_MS}\n\n[sensors]')
+            return text.replace('model = "2xl430"\nbus = "dxl"', 'model = "2xl430"\nbus = "body"')
+        b = emulator_board(tmp_path, legs.path, edit=split)
+        assert [x.name for x in b.buses] == ["dxl", "body"]
+        clock = ManualClock()
+        j, _ = make_joints(b, clock)
+        j.configure()
+        j.activate()
+        j.read()
+        try:
+            n_legs, n_body = len(legs.log), len(body.log)
+            for _ in range(3):
+                tick(j, clock, [math.radians(10.0)] * 24)
+            legs.drain()
+            body.drain()
+            assert [(p, k) for _, p, k, _ in legs.log[n_legs:]] == [(1, "read"), (1, "sync_write")] * 3
+            assert [(p, k) for _, p, k, _ in body.log[n_body:]] == [(2, "sync_read"), (2, "sync_write"),
+                                                                    (2, "sync_write"), (2, "sync_write")]
+            assert legs.servo(13).goal_ticks == 546 and body.servo(21).goal_ticks == 2162
+        finally:
+            j.deactivate()
+            j.close()
