@@ -94,6 +94,7 @@ class Bus:
     baud: int
     latency_ms: float
     error_budget_s: float
+    sync_read_present: bool = False   # read XL430 present positions every tick (one sync read)
 
 
 @dataclass(frozen=True)
@@ -161,6 +162,10 @@ class Board:
     @property
     def leg_names(self) -> tuple[str, ...]:
         return tuple(leg.name for leg in self.legs)
+
+    @property
+    def sync_read_present(self) -> bool:
+        return any(b.sync_read_present for b in self.buses)
 
     @property
     def body_length_m(self) -> float:
@@ -250,6 +255,7 @@ SCHEMA: dict[str, dict[str, tuple]] = {
         "baud": (int, 1000000, _pos, "a baud rate > 0"),
         "latency_ms": (float, 1.0, _nonneg, "a time >= 0 milliseconds"),
         "error_budget_s": (float, 0.5, _pos, "a time > 0 seconds"),
+        "sync_read_present": (bool, False, *_ANY),
     },
     "sensors": {
         "i2c_bus": ((int, str), 1, *_ANY),
@@ -312,6 +318,10 @@ class _Reader:
 
     def value(self, v: Any, typ, key: str, allowed: str):
         types = typ if isinstance(typ, tuple) else (typ,)
+        if bool in types:
+            if not isinstance(v, bool):
+                raise self.fail(key, f"{_show(v)} has the wrong type; use true or false")
+            return v
         if isinstance(v, bool):  # TOML true/false is never a number here
             raise self.fail(key, f"{_show(v)} has the wrong type; use {allowed or _type_name(types)}")
         if float in types and isinstance(v, int):
@@ -432,7 +442,7 @@ def build_board(raw: dict, path: str, cal: dict | None = None, cal_path: str = "
     buses = []
     for bname, braw in r.table(raw["buses"], "buses").items():
         b = r.section(braw, "bus", f"buses.{bname}")
-        buses.append(Bus(bname, b["device"], b["baud"], b["latency_ms"], b["error_budget_s"]))
+        buses.append(Bus(bname, b["device"], b["baud"], b["latency_ms"], b["error_budget_s"], b["sync_read_present"]))
     if not buses:
         raise r.fail("buses", "no bus declared; add a [buses.NAME] table with a device")
 

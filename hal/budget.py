@@ -65,7 +65,9 @@ def _uart_ms(n_bytes: int, baud: int) -> float:
     return n_bytes * BITS_PER_UART_BYTE / baud * 1e3
 
 
-def transactions(board, sync_read_xl: bool = False) -> list[Transaction]:
+def transactions(board, sync_read_xl: bool | None = None) -> list[Transaction]:
+    if sync_read_xl is None:
+        sync_read_xl = board.sync_read_present
     rate = board.loop.rate_hz
     health_every = max(1.0, HEALTH_PERIOD_S * rate)
     out: list[Transaction] = []
@@ -106,7 +108,7 @@ def transactions(board, sync_read_xl: bool = False) -> list[Transaction]:
     return out
 
 
-def worst_tick_ms(board, sync_read_xl: bool = False) -> dict[str, float]:
+def worst_tick_ms(board, sync_read_xl: bool | None = None) -> dict[str, float]:
     """Bus time of the worst tick, per bus: every-tick work plus the worst of each slot."""
     per_bus: dict[str, float] = {}
     slots: dict[tuple[str, str], float] = {}
@@ -127,12 +129,12 @@ def worst_tick_ms(board, sync_read_xl: bool = False) -> dict[str, float]:
     return per_bus
 
 
-def max_rate_hz(board, sync_read_xl: bool = False) -> float:
+def max_rate_hz(board, sync_read_xl: bool | None = None) -> float:
     total_ms = sum(worst_tick_ms(board, sync_read_xl).values())
     return math.inf if total_ms <= 0 else BUS_SHARE * 1e3 / total_ms
 
 
-def budget_table(board, sync_read_xl: bool = False) -> str:
+def budget_table(board, sync_read_xl: bool | None = None) -> str:
     rate = board.loop.rate_hz
     lines = [f"bus budget of {board.name} at loop.rate_hz = {rate:g} (period {1e3 / rate:.2f} ms)",
              f"{'bus':<5} {'transaction':<52} {'out B':>6} {'in B':>5} {'ms':>6}  how often"]
@@ -154,7 +156,7 @@ def budget_table(board, sync_read_xl: bool = False) -> str:
     return "\n".join(lines)
 
 
-def check_rate(board, sync_read_xl: bool = False) -> None:
+def check_rate(board, sync_read_xl: bool | None = None) -> None:
     """Refuse, in one line with the numbers, a loop rate the buses cannot carry."""
     mx = max_rate_hz(board, sync_read_xl)
     rate = board.loop.rate_hz

@@ -14,9 +14,11 @@ class HardwareHal(Hal):
     where the USB latency timer is looked up; `mpr121` the sensors' front-end settings.
     """
 
-    def __init__(self, board, clock=None, *, sync_read_xl: bool = False, sysfs_root: str = "/sys",
+    def __init__(self, board, clock=None, *, sync_read_xl: bool | None = None, sysfs_root: str = "/sys",
                  mpr121: Mpr121Settings | None = None):
         clock = clock or MonotonicClock()
+        if sync_read_xl is None:
+            sync_read_xl = board.sync_read_present
         joints = DynamixelJoints(board, clock, self._emit, sync_read_xl=sync_read_xl, sysfs_root=sysfs_root)
         contacts = Mpr121Contacts(board, clock, self._emit, mpr121)
         super().__init__(board=board, clock=clock, joints=joints, contacts=contacts, is_simulated=False)
