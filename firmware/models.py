@@ -314,7 +314,7 @@ class FlatGround:
 def flat_ground(board, samples_per_cycle: int = 720) -> FlatGround:
     """Ideal toe trajectories on flat ground in the steady state [R10]."""
     g, geo = Gait(board), board.geometry
-    n, period = g.n, g.period_s
+    period = g.period_s
     tau_b = TWO_PI * np.arange(samples_per_cycle + 1) / samples_per_cycle
     lags = np.asarray(g.lags)
     rel = tau_b[:, None] - lags[None, :]                         # (T+1, N)

@@ -87,7 +87,7 @@ def transactions(board, sync_read_xl: bool | None = None) -> list[Transaction]:
             add(f"2.0 sync write, {len(xl)} XL430 goals", sync_write2(len(xl), 4), 0, 1)
         if xl and sync_read_xl:
             add(f"2.0 sync read, {len(xl)} XL430 positions", *sync_read2(len(xl), 4), 1)
-            add(f"  same, with voltage and temperature", *sync_read2(len(xl), XL_POS_HEALTH_SIZE), health_every,
+            add("  same, with voltage and temperature", *sync_read2(len(xl), XL_POS_HEALTH_SIZE), health_every,
                 "xlpos")
         if ax:
             add("1.0 read, one AX-12A position (round-robin)", *read1(2), 1, "other")

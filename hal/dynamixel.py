@@ -526,11 +526,11 @@ class DynamixelJoints:
                 f"({product(s.model.number)})" for s, m in wrong)
                 + ": fix joints.<name>.model in the board or fit the right servo")
         for s in bus.servos:
-            self._configure_servo(port, s, where)
+            self.configure_servo(port, s, where)
         port.port.return_delay_ms = 0.0   # every servo now answers at once
         self._build_plan(bus)
 
-    def _configure_servo(self, port: DxlPort, s: _Servo, where: str) -> None:
+    def configure_servo(self, port: DxlPort, s: _Servo, where: str) -> None:
         m, p = s.model, s.model.protocol
         lo, _ = joint_to_ticks(s.joint, s.joint.min_rad)
         hi, _ = joint_to_ticks(s.joint, s.joint.max_rad)

@@ -1,7 +1,6 @@
 """`polypod run` as a real process: signals end in the safe-stop sequence; a killed
 process leaves every completed cycle in its telemetry."""
 import json
-import os
 import signal
 import subprocess
 import sys

@@ -1,0 +1,168 @@
+"""`polypod doctor` against the Dynamixel emulator, the MPR121 model and a small
+sysfs tree (the USB latency timer), each problem seen with its fix."""
+from __future__ import annotations
+
+import argparse
+
+import boards
+from emulators import board_file
+from emulators.dynamixel_emulator import DynamixelEmulator, servos_for_board
+from emulators.mpr121_model import MPR121Model, install
+from tools import doctor_cmd
+
+
+def doctor(argv: list[str]) -> int:
+    parser = argparse.ArgumentParser(prog="polypod")
+    doctor_cmd.register(parser.add_subparsers(dest="command"))
+    args = parser.parse_args(["doctor", *argv])
+    return args.func(args)
+
+
+class Robot:
+    """A robot on the bench: servos behind /dev/ttyUSB0 (a link to the emulator's
+    pty), its FTDI latency timer in sysfs, an I2C bus with one MPR121."""
+
+    def __init__(self, tmp_path, monkeypatch, emu, latency_ms=1, calibration=True, edit=None):
+        self.tmp = tmp_path
+        self.board8 = boards.load_board("centipede8")
+        dev = tmp_path / "dev"
+        dev.mkdir()
+        self.device = dev / "ttyUSB0"
+        self.device.symlink_to(emu.path)
+        self.sysfs = tmp_path / "sys"
+        timer = self.sysfs / "bus/usb-serial/devices/ttyUSB0/latency_timer"
+        timer.parent.mkdir(parents=True)
+        timer.write_text(f"{latency_ms}\n")
+        self.i2c = dev / "i2c-1"
+        self.i2c.write_text("")
+        self.chip = MPR121Model(0x5A)
+        install(monkeypatch, {0x5A: self.chip}, bus=str(self.i2c))
+        cal = None
+        if calibration:
+            cal = boards.format_calibration({j.name: 0.0 for j in self.board8.joints},
+                                            {leg.name: 50 for leg in self.board8.legs}, {"board": "centipede8"})
+
+        def edits(text):
+            text = text.replace("i2c_bus = 1 ", f'i2c_bus = "{self.i2c}" ')
+            return edit(text) if edit else text
+        self.path = board_file(tmp_path, str(self.device), base="centipede8", calibration=cal, edit=edits)
+
+    def doctor(self, *extra) -> int:
+        return doctor(["--board", str(self.path), "--sysfs-root", str(self.sysfs), *extra])
+
+
+def findings(out: str) -> list[tuple[str, str, str]]:
+    """(level, what, fix) from doctor's output."""
+    rows = []
+    for line in out.splitlines():
+        if line.startswith("      fix: "):
+            level, what, _ = rows[-1]
+            rows[-1] = (level, what, line[len("      fix: "):])
+        elif line.split(" ", 1)[0] in ("ok", "warn", "FAIL"):
+            level, what = line.split(None, 1)
+            rows.append((level, what, ""))
+    return rows
+
+
+def failing(out: str) -> list[tuple[str, str]]:
+    return [(what, fix) for level, what, fix in findings(out) if level == "FAIL"]
+
+
+def test_a_healthy_robot(tmp_path, monkeypatch, capsys):
+    b8 = boards.load_board("centipede8")
+    with DynamixelEmulator(servos_for_board(b8)) as emu:
+        robot = Robot(tmp_path, monkeypatch, emu)
+        assert robot.doctor() == 0
+    out = capsys.readouterr().out
+    assert failing(out) == [] and out.strip().endswith("ready to walk")
+    whats = " | ".join(what for _, what, _ in findings(out))
+    for expect in ("serial device", "latency timer 1 ms", "16 of 16 servos answer at 1000000", "MPR121 a at 0x5A",
+                   "calibration", "fits the bus budget"):
+        assert expect in whats
+
+
+def test_problems_each_with_its_fix(tmp_path, monkeypatch, capsys):
+    b8 = boards.load_board("centipede8")
+    servos = [s for s in servos_for_board(b8) if s.id != 23]
+    for s in servos:
+        if s.id == 34:
+            s.baud = 57_600                       # never set up: still at a factory baud
+        if s.id == 41:
+            s.hardware_error = 0x04               # overheating
+        if s.id == 14:
+            s.table[42] = 88                      # 8.8 V: a flat battery
+    with DynamixelEmulator(servos) as emu:
+        robot = Robot(tmp_path, monkeypatch, emu, latency_ms=16)
+        cal = boards.calibration_path_for(robot.path)
+        cal.write_text(boards.format_calibration({j.name: 0.0 for j in b8.joints}, {"L1": 50}, {}))
+        robot.chip.unplugged = True
+        assert robot.doctor() == 1
+    out = capsys.readouterr().out
+    problems = failing(out)
+
+    def problem(*words):
+        hits = [(w, f) for w, f in problems if all(x in w for x in words)]
+        assert len(hits) == 1, (words, problems)
+        return hits[0]
+
+    what, fix = problem("latency timer is 16 ms")
+    assert "udev rule" in fix and "latency_timer" in fix
+    what, fix = problem("leg_yaw_2 (ID 23")
+    assert "does not answer" in what and "calibrate scan" in fix
+    what, fix = problem("leg_lift_3 (ID 34)")
+    assert "57600" in what and "calibrate setup" in fix
+    what, fix = problem("body_yaw_4 (ID 41)", "overheat")
+    assert "power-cycle" in fix
+    what, fix = problem("leg_lift_1 (ID 14)", "8.8 V")
+    assert "battery" in fix
+    what, fix = problem("MPR121 a at 0x5A", "does not answer")
+    assert "ADDR" in fix
+    what, fix = problem("no threshold for")
+    assert "L2" in what and "L1," not in what and "calibrate contacts" in fix
+    assert out.strip().endswith(f"{len(problems)} problems")
+
+
+def test_no_device_no_i2c_no_calibration_too_fast(tmp_path, monkeypatch, capsys):
+    path = board_file(tmp_path, str(tmp_path / "ttyUSB7"), base="centipede8",
+                      edit=lambda t: t.replace("i2c_bus = 1 ", f'i2c_bus = "{tmp_path}/i2c-9" '))
+    assert doctor(["--board", str(path), "--set", "loop.rate_hz=1000"]) == 1
+    problems = failing(capsys.readouterr().out)
+    assert len(problems) == 4
+    (dev, dev_fix), (i2c, i2c_fix), (cal, cal_fix), (rate, _) = problems
+    assert "ttyUSB7 not found" in dev and "buses.dxl.device" in dev_fix
+    assert "i2c-9 not found" in i2c and "i2c_arm" in i2c_fix
+    assert "no calibration file" in cal and "calibrate zero" in cal_fix
+    assert "loop.rate_hz = 1000" in rate and "lower loop.rate_hz" in rate
+
+
+def test_a_broken_calibration_file_does_not_stop_the_other_checks(tmp_path, monkeypatch, capsys):
+    b8 = boards.load_board("centipede8")
+    with DynamixelEmulator(servos_for_board(b8)) as emu:
+        robot = Robot(tmp_path, monkeypatch, emu)
+        cal = boards.calibration_path_for(robot.path)
+        cal.write_text(cal.read_text().replace("leg_yaw_3 = 0.000", "leg_yaw_3 = 45.0"))
+        assert robot.doctor() == 1
+    out = capsys.readouterr().out
+    [(what, fix)] = failing(out)
+    assert str(cal) in what and "offsets_deg.leg_yaw_3" in what and "calibrate zero" in fix
+    assert "16 of 16 servos answer" in out
+
+
+def test_the_port_held_by_the_service(tmp_path, monkeypatch, capsys):
+    from hal.dynamixel import open_port
+    b8 = boards.load_board("centipede8")
+    with DynamixelEmulator(servos_for_board(b8)) as emu:
+        robot = Robot(tmp_path, monkeypatch, emu)
+        held = open_port(str(robot.device), 1_000_000, 1.0)   # as the running firmware holds it
+        try:
+            assert robot.doctor() == 1
+        finally:
+            held.close()
+    [(what, fix)] = failing(capsys.readouterr().out)
+    assert "busy" in what and "systemctl stop polypod" in fix
+
+
+def test_an_unknown_board_is_one_finding(capsys):
+    assert doctor(["--board", "no_such_board"]) == 1
+    [(what, _)] = failing(capsys.readouterr().out)
+    assert "unknown board 'no_such_board'" in what

@@ -1,0 +1,710 @@
+"""`polypod calibrate`: find, renumber and set up servos, zero the joints, calibrate the toes.
+
+    scan     every servo on a port: all baud rates, both protocols
+    set-id   renumber one servo (never onto an ID another servo has)
+    setup    the board's servo settings, baud rate last
+    zero     torque off, neutral pose by hand, record each joint's offset
+    contacts toes lifted, then standing: a threshold per leg
+    check    a live view of angles, contacts and servo health
+
+Safe to stop at any point: the servo steps write one register at a time (each
+write is whole on the servo, and setup finds servos at any baud when run again),
+and results go to the board's calibration file only at the end of a step, by an
+atomic replace. Prompts read stdin; confirmations take --yes.
+"""
+from __future__ import annotations
+
+import math
+import sys
+import time
+import tomllib
+from dataclasses import dataclass, replace
+from datetime import datetime, timezone
+from pathlib import Path
+
+from tools.common import add_board_options, load, write_atomic
+
+MAX_OFFSET_DEG = 30.0       # what the board loader accepts (boards.build_board)
+MIN_SEPARATION_COUNTS = 20  # lifted minimum - standing maximum below this: refused
+# The threshold sits a quarter of the way from the standing reading to the lifted
+# one, as the paper's 50 counts do between "grounded < 5" and "suspended > 200": a
+# toe only brushing the ground reads in between and should not count as contact.
+THRESHOLD_FRACTION = 0.25
+CONTACT_SAMPLES = 20
+FACTORY_RETURN_DELAY_MS = 0.5   # 250 x 2 us: new servos answer this late
+MARGIN_MS = 1.0                 # scheduling slack on top of wire time and latency
+CHECK_INTERVAL_S = 0.2
+# Talking to servos we know are there (not the loop, not a scan): a lost reply costs
+# this wait, a servo that answers costs nothing extra, so be generous.
+KNOWN_SERVO_WAIT_MS = 10.0
+
+
+# ---------------------------------------------------------------- files
+
+
+def read_calibration(board) -> tuple[dict, dict, dict]:
+    """(offsets_deg, thresholds_counts, meta) as the file has them; empty without a file."""
+    if not board.calibration_path:
+        return {}, {}, {}
+    raw = tomllib.loads(Path(board.calibration_path).read_text(encoding="utf-8"))
+    return dict(raw.get("offsets_deg", {})), dict(raw.get("thresholds_counts", {})), dict(raw.get("meta", {}))
+
+
+def save_calibration(board, offsets_deg: dict | None = None, thresholds: dict | None = None,
+                     step: str = "") -> Path:
+    """Merge new results into the board's calibration file, check it loads, write it atomically."""
+    import boards
+    offsets, th, meta = read_calibration(board)
+    offsets.update(offsets_deg or {})
+    th.update(thresholds or {})
+    # board order, so the file reads head to tail
+    offsets = {j.name: float(offsets[j.name]) for j in board.joints if j.name in offsets}
+    th = {leg.name: int(th[leg.name]) for leg in board.legs if leg.name in th}
+    meta.update({"board": board.name, "tool": "polypod calibrate"})
+    if step:
+        meta[step] = datetime.now(timezone.utc).isoformat(timespec="seconds")
+    text = boards.format_calibration(offsets, th, {k: str(v) for k, v in meta.items()})
+    path = boards.calibration_path_for(Path(board.path))
+    # the loader must accept what we write: a file it refuses would stop the robot
+    boards.build_board(board.raw, board.path, tomllib.loads(text), str(path))
+    try:
+        write_atomic(path, text)
+    except OSError as e:
+        raise CalibrationError(f"{path}: could not write the calibration ({e.strerror or e}); the old file is "
+                               "unchanged: check the folder is writable (sudo?) and run the step again") from None
+    return path
+
+
+class CalibrationError(ValueError):
+    """One line naming what and the fix (tools.cli prints ValueErrors as one line)."""
+
+
+# ---------------------------------------------------------------- prompts
+class Prompt:
+    """Questions on stderr, answers from stdin (tests feed it); --yes answers yes."""
+
+    def __init__(self, yes: bool = False):
+        self.yes = yes
+
+    def _ask(self, text: str) -> str | None:
+        print(text, end="", file=sys.stderr, flush=True)
+        line = sys.stdin.readline()
+        return None if line == "" else line.strip()  # "" is end of input
+
+    def confirm(self, question: str) -> bool:
+        if self.yes:
+            return True
+        answer = self._ask(question + " [y/N] ")
+        return answer is not None and answer.lower() in ("y", "yes")
+
+    def wait(self, instruction: str) -> bool:
+        """False when stdin ends: the user cannot have done it."""
+        if self.yes:
+            return True
+        return self._ask(instruction + " Press Enter (Ctrl-C stops, nothing is written) ") is not None
+
+
+# ---------------------------------------------------------------- finding servos
+@dataclass(frozen=True)
+class Found:
+    id: int
+    model_number: int
+    protocol: int
+    baud: int
+
+    @property
+    def model(self) -> str:
+        from hal.dynamixel import product
+        return product(self.model_number)
+
+    def where(self) -> str:
+        return f"{self.model} at {self.baud} bps, protocol {self.protocol}.0"
+
+
+def combos(bauds: list[int] | None = None, protocols=(1, 2)) -> list[tuple[int, int]]:
+    """(baud, protocol) pairs where a supported servo can be: Protocol 1.0 at the
+    AX-12A's rates and the XL430's (an XL430 can be switched to 1.0), 2.0 at the
+    XL430's. Factory rates first, so a new servo shows up early."""
+    from hal.dynamixel import AX_BAUD_CODES, XL_BAUD_CODES
+    rates = {1: set(AX_BAUD_CODES) | set(XL_BAUD_CODES), 2: set(XL_BAUD_CODES)}
+    first = {1_000_000: 0, 57_600: 1}
+    out = [(b, p) for p in protocols for b in rates[p] if bauds is None or b in bauds]
+    return sorted(out, key=lambda bp: (first.get(bp[0], 2), -bp[0], bp[1]))
+
+
+def ping_timeout_ms(baud: int, protocol: int, latency_ms: float) -> float:
+    """Wire time of a ping and its reply, the factory return delay, USB latency, slack."""
+    n_bytes = 12 if protocol == 1 else 24
+    return n_bytes * 10 / baud * 1e3 + FACTORY_RETURN_DELAY_MS + latency_ms + MARGIN_MS
+
+
+def broadcast_ms(baud: int) -> float:
+    """What dynamixel-sdk waits after a 2.0 broadcast ping (14-byte replies, 3 ms an ID)."""
+    return 14 * 252 * 10 / baud * 1e3 + 3 * 252 + 16
+
+
+def find(port, pairs, ids, latency_ms: float, timeout_ms: float | None = None, attempts: int = 1,
+         progress=None, extra_ms: float = 0.0) -> tuple[list[Found], list[int]]:
+    """Every servo among `ids` that answers at the (baud, protocol) pairs; also the
+    bauds the SDK could not set. Per pair: unicast pings with a short timeout (or
+    `timeout_ms`; `extra_ms` more for servos that should be there), or a 2.0
+    broadcast ping where that costs less (many IDs, slow baud)."""
+    from hal.interfaces import HalConfigError
+    found, skipped, current = [], [], None
+    for baud, protocol in pairs:
+        if baud != current:
+            try:
+                port.set_baud(baud)
+            except HalConfigError:
+                skipped.append(baud)
+                continue
+            current = baud
+        t_ms = timeout_ms or ping_timeout_ms(baud, protocol, latency_ms) + extra_ms
+        port.set_timeout_ms(t_ms)
+        if progress:
+            progress(f"{baud} bps, protocol {protocol}.0 ...")
+        here = []
+        if protocol == 2 and len(ids) * t_ms * attempts > broadcast_ms(baud):
+            for i, model in sorted(port.broadcast_ping().items()):
+                if i in ids:
+                    here.append(Found(i, model, 2, baud))
+        else:
+            for i in ids:
+                for _ in range(attempts):
+                    model = port.ping(i, protocol)
+                    if model is not None:
+                        here.append(Found(i, model, protocol, baud))
+                        break
+        if progress:
+            progress(f"{baud} bps, protocol {protocol}.0: " + (", ".join(f"ID {f.id}" for f in here) or "none"),
+                     done=True)
+        found += here
+    return found, skipped
+
+
+def duplicates(found: list[Found]) -> dict[int, list[Found]]:
+    by_id: dict[int, list[Found]] = {}
+    for f in found:
+        by_id.setdefault(f.id, []).append(f)
+    return {i: fs for i, fs in by_id.items() if len(fs) > 1}
+
+
+def _progress(stream=None):
+    stream = stream or sys.stderr
+    tty = stream.isatty()
+
+    def show(text: str, done: bool = False) -> None:
+        if tty:  # one line rewritten in place; finished lines stay
+            stream.write("\r\x1b[K" + text + ("\n" if done else ""))
+        elif done:
+            stream.write(text + "\n")
+        stream.flush()
+    return show
+
+
+def _open(device: str, baud: int, latency_ms: float, name: str = ""):
+    from hal.dynamixel import open_port
+    return open_port(device, baud, latency_ms, name)
+
+
+def patient(port, baud: int | None = None) -> None:
+    """Set `baud` (if given) and a timeout for known servos: 40 bytes of wire time
+    (request and reply of the longest read here) plus KNOWN_SERVO_WAIT_MS."""
+    if baud is not None:
+        port.set_baud(baud)
+    port.set_timeout_ms(40 * 10 / port.baud * 1e3 + KNOWN_SERVO_WAIT_MS + port.latency_ms)
+
+
+def _latency(device: str, default_ms: float) -> float:
+    """The USB latency timer where the system tells it (a fresh FTDI adapter: 16 ms)."""
+    from hal.dynamixel import latency_timer_ms
+    lat = latency_timer_ms(device)
+    return float(lat) if lat is not None else default_ms
+
+
+def _id_type(text: str) -> int:
+    import argparse
+    try:
+        v = int(text)
+    except ValueError:
+        v = -1
+    if not 0 <= v <= 253:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a servo ID; use 0..253")
+    return v
+
+
+# ---------------------------------------------------------------- scan
+def scan_cmd(args) -> int:
+    lat = _latency(args.port, 1.0)
+    if lat > 1.0:
+        print(f"note: {args.port}: USB latency timer is {lat:g} ms, the scan waits that long per ping; "
+              "1 ms makes it faster (polypod doctor shows how)", file=sys.stderr)
+    pairs = combos(args.baud, tuple(args.protocol) if args.protocol else (1, 2))
+    port = _open(args.port, pairs[0][0] if pairs else 1_000_000, lat)
+    try:
+        found, skipped = find(port, pairs, list(range(args.max_id + 1)), lat, args.timeout_ms,
+                              progress=_progress())
+    finally:
+        port.close()
+    if skipped:
+        print("not scanned (dynamixel-sdk cannot set them): " + ", ".join(f"{b} bps" for b in sorted(set(skipped))),
+              file=sys.stderr)
+    if not found:
+        print(f"no servo answered on {args.port}: check the servos' power (the U2D2 does not supply it), "
+              "the cable, and that each servo's LED blinks at power-on")
+        return 1
+    print(f"{'ID':>3}  {'model':<26} {'protocol':<9} {'baud':>8}")
+    for f in sorted(found, key=lambda f: (f.id, f.protocol, f.baud)):
+        print(f"{f.id:>3}  {f.model:<26} {f.protocol}.0{'':<6} {f.baud:>8}")
+    dup = duplicates(found)
+    for i, fs in sorted(dup.items()):
+        print(f"ID {i} answers as " + " and as ".join(f.where() for f in fs) + ": two servos have one ID; "
+              "connect them one at a time and renumber with polypod calibrate set-id")
+    return 1 if dup else 0
+
+
+# ---------------------------------------------------------------- set-id
+def set_id_cmd(args) -> int:
+    from hal.dynamixel import MODEL_BY_NUMBER, MODELS
+    a, b = args.from_id, args.to_id
+    if b > 252:
+        raise CalibrationError(f"--to {b}: use an ID from 0 to 252 (253 must never be an AX-12A's, 254 is broadcast)")
+    if a == b:
+        raise CalibrationError(f"--from and --to are both {a}: nothing to do")
+    lat = _latency(args.port, 1.0)
+    pairs = combos()
+    port = _open(args.port, pairs[0][0], lat)
+    try:
+        # patient, twice: a lost reply must not hide the servo, nor an ID that is taken
+        found, _ = find(port, pairs, [a, b], lat, args.timeout_ms, attempts=2, extra_ms=KNOWN_SERVO_WAIT_MS)
+        src = [f for f in found if f.id == a]
+        taken = [f for f in found if f.id == b]
+        if not src:
+            print(f"no servo answers to ID {a} on {args.port} at any baud or protocol: "
+                  "polypod calibrate scan lists what answers")
+            return 1
+        if len(src) > 1:
+            print(f"ID {a} answers as " + " and as ".join(f.where() for f in src) + ": two servos have this ID; "
+                  "connect one at a time")
+            return 1
+        if taken:
+            print(f"ID {b} is already taken by the " + " and the ".join(f.where() for f in taken)
+                  + ": two servos must never share an ID; pick another --to, or renumber that servo first")
+            return 1
+        s = src[0]
+        name = MODEL_BY_NUMBER.get(s.model_number)
+        if name is None:
+            print(f"ID {a} is a {s.model}, which polypod does not know: renumber it with Dynamixel Wizard")
+            return 1
+        if not Prompt(args.yes).confirm(f"Renumber the {s.where()}: ID {a} -> {b}?"):
+            print("nothing changed")
+            return 1
+        m = MODELS[name]
+        patient(port, s.baud)
+        if ping_known(port, b, s.protocol) is not None:  # where they would clash: once more, patiently
+            print(f"ID {b} answers at {s.baud} bps, protocol {s.protocol}.0: it is taken; pick another --to")
+            return 1
+        # torque off first: a 2.0 servo refuses EEPROM writes (the ID) while torque is on
+        port.write(a, s.protocol, m.torque_enable_addr, 1, 0)
+        # the reply comes from the new ID, which the SDK does not accept: check by pinging
+        port.write(a, s.protocol, m.id_addr, 1, b)
+        now = ping_known(port, b, s.protocol)
+        if now != s.model_number or ping_known(port, a, s.protocol) is not None:
+            print(f"the ID change of the {s.where()} is not confirmed: run polypod calibrate scan and try again")
+            return 1
+    finally:
+        port.close()
+    print(f"ID {a} -> {b}: {s.where()}")
+    return 0
+
+
+def ping_known(port, dxl_id: int, protocol: int, attempts: int = 3):
+    for _ in range(attempts):
+        model = port.ping(dxl_id, protocol)
+        if model is not None:
+            return model
+    return None
+
+
+# ---------------------------------------------------------------- setup
+def setup_cmd(args) -> int:
+    from hal.dynamixel import AX_BAUD_CODES, MODELS, XL_BAUD_CODES, DynamixelJoints, _Servo
+    board = load(args)
+    helper = DynamixelJoints(board, clock=None, emit=lambda *a, **k: None)  # the backend's own servo settings
+    for bus in board.buses:
+        joints = [j for j in board.joints if j.bus == bus.name]
+        if not joints:
+            continue
+        for j in joints:
+            m = MODELS[j.model]
+            if bus.baud not in (AX_BAUD_CODES if m.protocol == 1 else XL_BAUD_CODES):
+                raise CalibrationError(f"{board.path}: buses.{bus.name}.baud: an {j.model} ({j.name}) cannot run at "
+                                       f"{bus.baud} bps; use 1000000")
+        lat = _latency(bus.device, bus.latency_ms)
+        port = _open(bus.device, bus.baud, lat, bus.name)
+        try:
+            pairs = sorted(combos(), key=lambda bp: bp[0] != bus.baud)  # most are at the board's baud already
+            ids = [j.id for j in joints]
+            found, _ = find(port, pairs, ids, lat, args.timeout_ms, progress=_progress())
+            # a second look for the silent ones only: one lost reply must not fail the setup
+            silent = [i for i in ids if not any(f.id == i for f in found)]
+            if silent:
+                found += find(port, pairs, silent, lat, args.timeout_ms, extra_ms=KNOWN_SERVO_WAIT_MS)[0]
+            where = {}
+            problems = []
+            for j in joints:
+                m = MODELS[j.model]
+                hits = [f for f in found if f.id == j.id]
+                if not hits:
+                    problems.append(f"{j.name} (ID {j.id}, {j.model}) does not answer at any baud or protocol: "
+                                    "check its cable and power, or renumber it (polypod calibrate scan, set-id)")
+                elif len(hits) > 1:
+                    problems.append(f"ID {j.id} ({j.name}) answers as " + " and as ".join(f.where() for f in hits)
+                                    + ": two servos have one ID; renumber one (polypod calibrate set-id)")
+                elif hits[0].model_number != m.number or hits[0].protocol != m.protocol:
+                    problems.append(f"{j.name} (ID {j.id}) is the {hits[0].where()} but the board says "
+                                    f"{j.model} (protocol {m.protocol}.0): fix joints.{j.name}.model or the servo")
+                else:
+                    where[j.name] = hits[0]
+            # The one clash that matters: a servo moved to the board's baud must find its ID
+            # free there. A missed ping above must not hide that, so ask patiently again.
+            patient(port, bus.baud)
+            for j in joints:
+                f = where.get(j.name)
+                if f and f.baud != bus.baud and ping_known(port, j.id, f.protocol) is not None:
+                    problems.append(f"ID {j.id} ({j.name}) answers as the {f.where()} and again at {bus.baud} bps, "
+                                    f"protocol {f.protocol}.0: two servos have one ID; renumber one "
+                                    "(polypod calibrate set-id)")
+            if problems:
+                print(f"bus {bus.name} ({bus.device}): nothing written:")
+                for p in problems:
+                    print("  " + p)
+                return 1
+            moving = sorted({f.baud for f in where.values()} - {bus.baud})
+            if not Prompt(args.yes).confirm(
+                    f"Set up {len(joints)} servos on bus {bus.name} ({bus.device})"
+                    + (f", moving those at {', '.join(map(str, moving))} bps to {bus.baud} bps" if moving else "")
+                    + "?"):
+                print("nothing changed")
+                return 1
+            for baud in sorted({f.baud for f in where.values()}, key=lambda b: b == bus.baud):
+                patient(port, baud)
+                group = [j for j in joints if where[j.name].baud == baud]
+                for j in group:
+                    helper.configure_servo(port, _Servo(0, j, MODELS[j.model], j.bus),
+                                            f"bus {bus.name} ({bus.device} at {baud} bps)")
+                if baud != bus.baud:
+                    # baud last: the servo answers at the new rate from its next packet on. The
+                    # two axes of a 2XL430 share it, so the second axis may already be gone.
+                    for j in group:
+                        m = MODELS[j.model]
+                        code = (AX_BAUD_CODES if m.protocol == 1 else XL_BAUD_CODES)[bus.baud]
+                        port.write(j.id, m.protocol, m.baud_addr, 1, code)
+            patient(port, bus.baud)
+            silent = [j for j in joints
+                      if ping_known(port, j.id, MODELS[j.model].protocol) != MODELS[j.model].number]
+            if silent:
+                print(f"bus {bus.name}: " + ", ".join(f"{j.name} (ID {j.id})" for j in silent)
+                      + f" do not answer at {bus.baud} bps after setup: run polypod calibrate setup again")
+                return 1
+        finally:
+            port.close()
+        print(f"bus {bus.name} ({bus.device}): {len(joints)} servos set up at {bus.baud} bps: return delay 0, "
+              "status return level 2, position mode, joint limits from the board")
+    return 0
+
+
+# ---------------------------------------------------------------- zero
+def zero_cmd(args) -> int:
+    from hal.dynamixel import MODELS, signed32, ticks_to_joint
+    board = load(args)
+    ports = _open_board_ports(board)
+    try:
+        missing = [j for j in board.joints
+                   if ping_known(ports[j.bus], j.id, MODELS[j.model].protocol) != MODELS[j.model].number]
+        if missing:
+            print("no answer from " + ", ".join(f"{j.name} (ID {j.id})" for j in missing)
+                  + ": nothing written; polypod doctor shows why")
+            return 1
+        for j in board.joints:
+            m = MODELS[j.model]
+            if not _retry(lambda: ports[j.bus].write(j.id, m.protocol, m.torque_enable_addr, 1, 0)):
+                print(f"{j.name} (ID {j.id}) did not take torque off: nothing written; run polypod calibrate "
+                      "setup (status return level), or check it for a hardware error")
+                return 1
+        if not Prompt(args.yes).wait(
+                "Torque is off. Set the robot in its neutral pose: body straight and level, every shoulder "
+                "square to the body, both legs of each module down."):
+            print("stopped: nothing written")
+            return 1
+        offsets, bad = {}, []
+        for j in board.joints:
+            m = MODELS[j.model]
+            v = _retry(lambda: ports[j.bus].read(j.id, m.protocol, m.present_addr, m.position_size))
+            if v is None:
+                print(f"{j.name} (ID {j.id}) did not report its position: nothing written; check its cable")
+                return 1
+            ticks = signed32(v) if m.position_size == 4 else v
+            # offset = the joint angle the servo reads at neutral with no offset applied
+            off = math.degrees(ticks_to_joint(replace(j, offset_rad=0.0), ticks))
+            offsets[j.name] = round(off, 3)
+            if abs(off) > MAX_OFFSET_DEG:
+                bad.append(f"{j.name} (ID {j.id}) is {off:+.1f} deg from its centre at neutral (at most "
+                           f"{MAX_OFFSET_DEG:g}): check the pose, or re-seat its horn")
+    finally:
+        for p in ports.values():
+            p.close()
+    if bad:
+        print("nothing written:")
+        for line in bad:
+            print("  " + line)
+        return 1
+    path = save_calibration(board, offsets_deg=offsets, step="zeroed")
+    for name, off in offsets.items():
+        print(f"{name:<14} {off:+8.2f} deg")
+    print(f"wrote {path}")
+    return 0
+
+
+def _retry(fn, attempts: int = 3):
+    """fn() until it gives something other than None / False (a lost reply); 0 is a value."""
+    for _ in range(attempts):
+        v = fn()
+        if v is not None and v is not False:
+            return v
+    return v
+
+
+def _open_board_ports(board) -> dict:
+    ports = {}
+    try:
+        for bus in board.buses:
+            if any(j.bus == bus.name for j in board.joints):
+                ports[bus.name] = _open(bus.device, bus.baud, bus.latency_ms, bus.name)
+                patient(ports[bus.name])
+    except BaseException:
+        for p in ports.values():
+            p.close()
+        raise
+    return ports
+
+
+# ---------------------------------------------------------------- contacts
+def _sample(contacts, n: int) -> list[list[int]]:
+    """n readings per leg (None where the chip did not answer)."""
+    out = [[] for _ in contacts.board.legs]
+    for k in range(n):
+        reading = contacts.read()
+        for i, c in enumerate(reading.counts):
+            if c is not None:
+                out[i].append(c)
+        if k + 1 < n:
+            time.sleep(0.005)  # a fresh conversion (the chip samples every 1 ms)
+    return out
+
+
+def contacts_cmd(args) -> int:
+    from hal.interfaces import MonotonicClock
+    from hal.mpr121 import Mpr121Contacts
+    board = load(args)
+    if args.yes:
+        raise CalibrationError("contacts needs the robot lifted, then standing: run it without --yes "
+                               "(the two answers come from stdin)")
+    if args.samples < 1:
+        raise CalibrationError(f"--samples {args.samples}: give at least 1 reading per state")
+    contacts = Mpr121Contacts(board, MonotonicClock(), emit=lambda *a, **k: None)
+    contacts.configure()
+    prompt = Prompt()
+    try:
+        if not prompt.wait("Hold the robot off the ground, every toe in the air."):
+            print("stopped: nothing written")
+            return 1
+        lifted = _sample(contacts, args.samples)
+        if not prompt.wait("Stand the robot on flat ground, every toe down."):
+            print("stopped: nothing written")
+            return 1
+        standing = _sample(contacts, args.samples)
+    finally:
+        contacts.close()
+    thresholds, bad, rows = {}, [], []
+    for leg, up, down in zip(board.legs, lifted, standing):
+        where = f"{leg.name} (chip {leg.chip}, electrode {leg.electrode})"
+        if not up or not down:
+            bad.append(f"{where}: no reading: check the chip's cable")
+            continue
+        gap = min(up) - max(down)
+        if gap < MIN_SEPARATION_COUNTS:
+            bad.append(f"{where}: lifted {min(up)}..{max(up)}, standing {min(down)}..{max(down)} counts do not "
+                       f"separate (need {MIN_SEPARATION_COUNTS}): check its electrode wire and toe")
+            continue
+        thresholds[leg.name] = max(1, min(1023, round(max(down) + THRESHOLD_FRACTION * gap)))
+        rows.append(f"{leg.name:<4} lifted >= {min(up):>4}  standing <= {max(down):>4}  "
+                    f"threshold {thresholds[leg.name]:>4}")
+    if bad:
+        print("nothing written:")
+        for line in bad:
+            print("  " + line)
+        return 1
+    path = save_calibration(board, thresholds=thresholds, step="contacts")
+    print("\n".join(rows))
+    print(f"wrote {path}")
+    return 0
+
+
+# ---------------------------------------------------------------- check
+def frame(board, ports: dict, contacts) -> tuple[str, int]:
+    """One view of the robot: (text, number of problems). Reads only; writes nothing."""
+    from hal.interfaces import CONTACT
+    from hal.dynamixel import (AX_ERROR_NAMES, AX_HEALTH_SIZE, AX_PRESENT_POSITION, MODELS, XL_ALERT,
+                               XL_ERROR_NAMES, XL_HARDWARE_ERROR, XL_POS_HEALTH_SIZE, XL_PRESENT_POSITION,
+                               XL_PRESENT_VOLTAGE, signed32, ticks_to_joint)
+    lines = [f"{board.name}   {datetime.now().strftime('%H:%M:%S')}",
+             f"{'joint':<14} {'ID':>3} {'deg':>7} {'volt':>5} {'temp':>5}  status"]
+    problems = 0
+    for j in board.joints:
+        m, port = MODELS[j.model], ports.get(j.bus)
+        if port is None:
+            lines.append(f"{j.name:<14} {j.id:>3} {'':>7} {'':>5} {'':>5}  bus not open")
+            problems += 1
+            continue
+        addr, size = (AX_PRESENT_POSITION, AX_HEALTH_SIZE) if m.protocol == 1 else (XL_PRESENT_POSITION,
+                                                                                      XL_POS_HEALTH_SIZE)
+        for _ in range(3):  # a lost reply is not a servo fault: ask again before saying so
+            value, err = port.read_status(j.id, m.protocol, addr, size)
+            if value is not None:
+                break
+        if value is None:
+            lines.append(f"{j.name:<14} {j.id:>3} {'--':>7} {'--':>5} {'--':>5}  no reply")
+            problems += 1
+            continue
+        if m.protocol == 1:
+            ticks, volt, temp = value & 0xFFFF, (value >> 48) & 0xFF, (value >> 56) & 0xFF
+            errors = [n for bit, n in AX_ERROR_NAMES if err & bit]
+        else:
+            ticks = signed32(value & 0xFFFFFFFF)
+            hv = value >> (8 * (XL_PRESENT_VOLTAGE - XL_PRESENT_POSITION))
+            volt, temp = hv & 0xFFFF, (hv >> 16) & 0xFF
+            bits = (port.read(j.id, 2, XL_HARDWARE_ERROR, 1) or 0) if err & XL_ALERT else 0
+            errors = [n for bit, n in XL_ERROR_NAMES if bits & bit]
+            if err & XL_ALERT and not errors:
+                errors = ["hardware alert"]
+        if volt / 10 < board.safety.min_voltage_v:
+            errors.append(f"below {board.safety.min_voltage_v:g} V")
+        problems += bool(errors)
+        angle = math.degrees(ticks_to_joint(j, ticks))
+        lines.append(f"{j.name:<14} {j.id:>3} {angle:>+7.1f} {volt / 10:>4.1f}V {temp:>4d}C  "
+                     + (", ".join(errors) or "ok"))
+    lines.append("")
+    if isinstance(contacts, str):
+        lines.append(f"contacts: {contacts}")
+        problems += 1
+    else:
+        reading = contacts.read()
+        lines.append(f"{'leg':<4} {'counts':>6} {'threshold':>9}  contact")
+        for leg, c, s in zip(board.legs, reading.counts, reading.states):
+            state = "no reading" if c is None else ("CONTACT" if s == CONTACT else "-")
+            problems += c is None
+            lines.append(f"{leg.name:<4} {'--' if c is None else c:>6} {leg.threshold_counts:>9}  {state}")
+    return "\n".join(lines), problems
+
+
+def check_cmd(args) -> int:
+    from hal.interfaces import HalError, MonotonicClock
+    from hal.mpr121 import Mpr121Contacts
+    board = load(args)
+    ports = {}
+    for bus in board.buses:
+        try:
+            ports.update(_open_board_ports(replace(board, buses=(bus,))))
+        except HalError as e:
+            print(f"bus {bus.name}: {e}", file=sys.stderr)
+    contacts = Mpr121Contacts(board, MonotonicClock(), emit=lambda *a, **k: None)
+    try:
+        contacts.configure()
+    except HalError as e:
+        contacts = str(e)
+    try:
+        while True:
+            text, problems = frame(board, ports, contacts)
+            if args.once:
+                print(text)
+                return 1 if problems else 0
+            sys.stdout.write("\x1b[H\x1b[2J" + text + "\n(Ctrl-C to leave)\n")
+            sys.stdout.flush()
+            time.sleep(args.interval)
+    except KeyboardInterrupt:
+        print()
+        return 0
+    finally:
+        for p in ports.values():
+            p.close()
+        if not isinstance(contacts, str):
+            contacts.close()
+
+
+# ---------------------------------------------------------------- CLI
+def _guard(fn):
+    """HAL misconfiguration is one line and exit 1, never a traceback."""
+    def run(args) -> int:
+        from hal.interfaces import HalError
+        try:
+            return fn(args)
+        except HalError as e:
+            print(f"polypod calibrate {args.step}: {e}", file=sys.stderr)
+            return 1
+    return run
+
+
+def register(sub) -> None:
+    p = sub.add_parser("calibrate", help="find, renumber and set up servos; zero joints; calibrate toes",
+                       description="Calibrate the robot step by step (README, On the robot). Every step is safe "
+                                   "to stop: results are written at its end, atomically.")
+    steps = p.add_subparsers(dest="step", metavar="STEP")
+    steps.required = True
+
+    s = steps.add_parser("scan", help="list every servo on a port (all bauds, both protocols)")
+    s.add_argument("--port", required=True, help="serial device, e.g. /dev/ttyUSB0")
+    s.add_argument("--baud", type=int, action="append", default=None, help="only this baud (repeatable)")
+    s.add_argument("--protocol", type=int, choices=(1, 2), action="append", default=None,
+                   help="only this protocol (repeatable)")
+    s.add_argument("--max-id", type=_id_type, default=253, metavar="0..253",
+                   help="highest ID to ping (default 253)")
+    s.add_argument("--timeout-ms", type=float, default=None, help="reply timeout per ping (default: from the baud)")
+    s.set_defaults(func=_guard(scan_cmd))
+
+    s = steps.add_parser("set-id", help="renumber one servo, never onto a used ID")
+    s.add_argument("--port", required=True, help="serial device, e.g. /dev/ttyUSB0")
+    s.add_argument("--from", dest="from_id", type=_id_type, required=True, metavar="ID", help="its ID now")
+    s.add_argument("--to", dest="to_id", type=_id_type, required=True, metavar="ID", help="its new ID (0..252)")
+    s.add_argument("--timeout-ms", type=float, default=None, help=argparse_hidden())
+    s.add_argument("--yes", action="store_true", help="do not ask for confirmation")
+    s.set_defaults(func=_guard(set_id_cmd))
+
+    s = steps.add_parser("setup", help="the board's servo settings and baud rate")
+    add_board_options(s, default=None)
+    s.add_argument("--timeout-ms", type=float, default=None, help=argparse_hidden())
+    s.add_argument("--yes", action="store_true", help="do not ask for confirmation")
+    s.set_defaults(func=_guard(setup_cmd))
+
+    s = steps.add_parser("zero", help="record each joint's offset in the neutral pose (torque off)")
+    add_board_options(s, default=None)
+    s.add_argument("--yes", action="store_true", help="the robot is in its neutral pose already: do not wait")
+    s.set_defaults(func=_guard(zero_cmd))
+
+    s = steps.add_parser("contacts", help="per-leg toe thresholds from lifted and standing readings")
+    add_board_options(s, default=None)
+    s.add_argument("--samples", type=int, default=CONTACT_SAMPLES,
+                   help=f"readings per state (default {CONTACT_SAMPLES})")
+    s.add_argument("--yes", action="store_true", help=argparse_hidden())
+    s.set_defaults(func=_guard(contacts_cmd))
+
+    s = steps.add_parser("check", help="live view of joint angles, contacts and servo health")
+    add_board_options(s, default=None)
+    s.add_argument("--once", action="store_true", help="print one frame and exit (1 if anything is wrong)")
+    s.add_argument("--interval", type=float, default=CHECK_INTERVAL_S, help="seconds between frames")
+    s.set_defaults(func=_guard(check_cmd))
+
+
+def argparse_hidden():
+    import argparse
+    return argparse.SUPPRESS

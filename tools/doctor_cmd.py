@@ -1,0 +1,288 @@
+"""`polypod doctor --board B`: is this robot ready to walk? Each finding with its fix.
+
+Checks, in the order a fresh robot meets them: the serial device (present, yours
+to open), its USB latency timer, every servo (answers at the board's baud, the
+right model, no hardware error, enough voltage), the I2C bus and every MPR121, the
+calibration file (present, complete, for this board), and the loop rate against
+the bus budget. Exit 1 while any problem remains. Reads only, except a soft reset
+of each MPR121 (its presence check), which the firmware repeats at start-up.
+"""
+from __future__ import annotations
+
+import grp
+import os
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+
+from tools.calibrate_cmd import ping_known, combos, find, patient, read_calibration
+from tools.common import add_board_options
+
+
+@dataclass
+class Finding:
+    level: str           # "ok" | "warn" | "FAIL"
+    what: str
+    fix: str = ""
+
+
+def ok(what: str) -> Finding:
+    return Finding("ok", what)
+
+
+def fail(what: str, fix: str = "") -> Finding:
+    return Finding("FAIL", what, fix)
+
+
+def warn(what: str, fix: str = "") -> Finding:
+    return Finding("warn", what, fix)
+
+
+# ---------------------------------------------------------------- board
+def load_for_doctor(args) -> tuple[object | None, list[Finding]]:
+    """The board; a broken calibration file is a finding (and the board is checked
+    without it), not the end of the checks. No board: (None, [the finding])."""
+    import boards
+    try:
+        return boards.load_board(args.board, args.set), []
+    except boards.BoardError as e:
+        try:
+            path = boards.resolve(args.board)
+        except boards.BoardError:
+            return None, [fail(str(e))]
+        cal = boards.calibration_path_for(path)
+        if not (cal.is_file() and str(e).startswith(str(cal))):
+            return None, [fail(str(e), "edit the board file")]
+        raw = tomllib.loads(path.read_text(encoding="utf-8"))
+        for item in args.set:
+            boards.apply_override(raw, item, str(path))
+        board = boards.build_board(raw, str(path))
+        return board, [fail(str(e), f"fix that entry, or move {cal} away and run polypod calibrate zero and "
+                                    "contacts again")]
+
+
+# ---------------------------------------------------------------- serial
+def device_findings(device: str, key: str) -> list[Finding]:
+    if not os.path.exists(device):
+        return [fail(f"serial device {device} not found",
+                     f"plug in the USB adapter (ls /dev/ttyUSB* /dev/serial/by-id) or set {key} in the board")]
+    if not os.access(device, os.R_OK | os.W_OK):
+        try:
+            group = grp.getgrgid(os.stat(device).st_gid).gr_name
+        except KeyError:
+            group = "dialout"
+        return [fail(f"{device}: you may not read and write it",
+                     f"add yourself to its group: sudo usermod -aG {group} $USER, then log in again")]
+    return [ok(f"serial device {device} is there and yours to open")]
+
+
+def latency_findings(device: str, allowance_ms: float, sysfs_root: str) -> list[Finding]:
+    from hal.dynamixel import latency_timer_ms, latency_timer_path
+    lat = latency_timer_ms(device, sysfs_root)
+    name = os.path.basename(os.path.realpath(device))
+    if lat is None:
+        if name.startswith("ttyUSB"):
+            return [warn(f"{device}: cannot read its USB latency timer",
+                         f"check {sysfs_root}/bus/usb-serial/devices/{name}/latency_timer reads 1")]
+        return [ok(f"{device}: no USB latency timer to set (not an FTDI adapter)")]
+    path = latency_timer_path(device, sysfs_root)
+    if lat > max(1.0, allowance_ms):
+        return [fail(f"{device}: USB latency timer is {lat} ms: every servo reply waits up to that long",
+                     "install the udev rule (sudo polypod service install --board ...), then replug the adapter; "
+                     f"for now: echo 1 | sudo tee {path}")]
+    return [ok(f"{device}: USB latency timer {lat} ms")]
+
+
+def servo_findings(board, bus, port, board_arg: str) -> list[Finding]:
+    from hal.dynamixel import (AX_ERROR_NAMES, AX_PRESENT_VOLTAGE, MODELS, XL_ERROR_NAMES, XL_HARDWARE_ERROR,
+                               XL_PRESENT_VOLTAGE, product)
+    joints = [j for j in board.joints if j.bus == bus.name]
+    out, missing = [], []
+    patient(port)
+    for j in joints:
+        m = MODELS[j.model]
+        model = ping_known(port, j.id, m.protocol)
+        if model is None:
+            missing.append(j)
+            continue
+        if model != m.number:
+            out.append(fail(f"{j.name} (ID {j.id}) is a {product(model)}, the board says {product(m.number)}",
+                            f"fit the right servo, or fix joints.{j.name}.model in the board"))
+            continue
+        # input voltage, and the error bits (AX: status byte of the read; XL: hardware error status)
+        v_addr, v_size = (AX_PRESENT_VOLTAGE, 1) if m.protocol == 1 else (XL_PRESENT_VOLTAGE, 2)
+        value, err = None, None
+        for _ in range(3):
+            value, err = port.read_status(j.id, m.protocol, v_addr, v_size)
+            if value is not None:
+                break
+        if value is None:
+            out.append(fail(f"{j.name} (ID {j.id}) answers a ping but not a read",
+                            f"polypod calibrate setup --board {board_arg} (status return level)"))
+            continue
+        if m.protocol == 1:
+            errors = [n for bit, n in AX_ERROR_NAMES if err & bit]
+        else:
+            bits = port.read(j.id, 2, XL_HARDWARE_ERROR, 1) or 0
+            errors = [n for bit, n in XL_ERROR_NAMES if bits & bit]
+        if errors:
+            out.append(fail(f"{j.name} (ID {j.id}): {', '.join(errors)}",
+                            "let it cool, check its load and supply, then power-cycle it (an XL430 clears its "
+                            "error only at a reboot)"))
+        if value / 10 < board.safety.min_voltage_v:
+            out.append(fail(f"{j.name} (ID {j.id}): input {value / 10:.1f} V, below safety.min_voltage_v "
+                            f"{board.safety.min_voltage_v:g} V", "charge the battery or check the supply and cables"))
+    if missing:
+        # where are they? (a servo at another baud only needs `calibrate setup`)
+        others = [bp for bp in combos() if bp[0] != bus.baud]
+        found, _ = find(port, others, [j.id for j in missing], port.latency_ms)
+        for j in missing:
+            at = [f for f in found if f.id == j.id]
+            if at:
+                out.append(fail(f"{j.name} (ID {j.id}) does not answer at {bus.baud} bps, but ID {j.id} answers as "
+                                + " and as ".join(f.where() for f in at),
+                                f"polypod calibrate setup --board {board_arg}"))
+            else:
+                out.append(fail(f"{j.name} (ID {j.id}, {product(MODELS[j.model].number)}) does not answer",
+                                f"check its cable and power; polypod calibrate scan --port {bus.device} lists what "
+                                "answers"))
+    answering = len(joints) - len(missing)
+    if answering:
+        out.insert(0, ok(f"bus {bus.name}: {answering} of {len(joints)} servos answer at {bus.baud} bps"))
+    return out
+
+
+def bus_findings(board, board_arg: str, sysfs_root: str) -> list[Finding]:
+    from hal.dynamixel import open_port
+    from hal.interfaces import HalConfigError
+    out = []
+    for bus in board.buses:
+        if not any(j.bus == bus.name for j in board.joints):
+            continue
+        here = device_findings(bus.device, f"buses.{bus.name}.device")
+        out += here
+        if here[0].level == "FAIL":
+            continue
+        out += latency_findings(bus.device, bus.latency_ms, sysfs_root)
+        try:
+            port = open_port(bus.device, bus.baud, bus.latency_ms, bus.name)
+        except HalConfigError as e:
+            busy = "busy" in str(e)
+            out.append(fail(str(e), "sudo systemctl stop polypod (the service holds the port)" if busy else ""))
+            continue
+        try:
+            out += servo_findings(board, bus, port, board_arg)
+        finally:
+            port.close()
+    return out
+
+
+# ---------------------------------------------------------------- I2C
+def i2c_findings(board) -> list[Finding]:
+    from hal.interfaces import HalConfigError
+    from hal.mpr121 import (AFE_CONFIG2_RESET, REG_AFE_CONFIG2, REG_SOFT_RESET, SOFT_RESET_KEY, bus_path,
+                            open_bus)
+    path = bus_path(board.sensors.i2c_bus)
+    if not os.path.exists(path):
+        return [fail(f"I2C bus {path} not found",
+                     "enable I2C (Raspberry Pi: sudo raspi-config nonint do_i2c 0, or dtparam=i2c_arm=on in "
+                     "config.txt, then reboot) or set sensors.i2c_bus in the board")]
+    if not os.access(path, os.R_OK | os.W_OK):
+        return [fail(f"I2C bus {path}: you may not read and write it",
+                     "add yourself to the i2c group: sudo usermod -aG i2c $USER, then log in again")]
+    try:
+        bus = open_bus(board.sensors.i2c_bus)
+    except HalConfigError as e:
+        return [fail(str(e))]
+    out = [ok(f"I2C bus {path} opens")]
+    try:
+        for chip in board.sensors.chips:
+            legs = [leg.name for leg in board.legs if leg.chip == chip.name]
+            where = f"MPR121 {chip.name} at 0x{chip.address:02X} (legs {', '.join(legs) or 'none'})"
+            try:
+                bus.write_byte_data(chip.address, REG_SOFT_RESET, SOFT_RESET_KEY)
+                ident = bus.read_byte_data(chip.address, REG_AFE_CONFIG2)
+            except OSError:
+                out.append(fail(f"{where} does not answer",
+                                f"check its wiring (SDA, SCL, 3.3 V, GND) and ADDR pin (i2cdetect -y shows what "
+                                f"answers) or sensors.chips.{chip.name}.address in the board"))
+                continue
+            if ident != AFE_CONFIG2_RESET:
+                out.append(fail(f"{where}: register 0x5D reads 0x{ident:02X} after reset, not 0x24",
+                                "another device has this address: change one of them"))
+            else:
+                out.append(ok(f"{where} answers"))
+    finally:
+        bus.close()
+    return out
+
+
+# ---------------------------------------------------------------- calibration, budget
+def calibration_findings(board, board_arg: str) -> list[Finding]:
+    import boards
+    expected = boards.calibration_path_for(Path(board.path))
+    if not board.calibration_path:
+        return [fail(f"no calibration file ({expected})", f"polypod calibrate zero --board {board_arg}, "
+                                                            f"then polypod calibrate contacts --board {board_arg}")]
+    try:
+        offsets, thresholds, meta = read_calibration(board)
+    except (OSError, tomllib.TOMLDecodeError) as e:  # a broken file was already reported by the loader
+        return [fail(f"{board.calibration_path}: {e}")]
+    out = []
+    no_offset = [j.name for j in board.joints if j.name not in offsets]
+    no_threshold = [leg.name for leg in board.legs if leg.name not in thresholds]
+    if no_offset:
+        out.append(fail(f"{board.calibration_path}: no offset for {', '.join(no_offset)}",
+                        f"polypod calibrate zero --board {board_arg}"))
+    if no_threshold:
+        out.append(fail(f"{board.calibration_path}: no threshold for {', '.join(no_threshold)}",
+                        f"polypod calibrate contacts --board {board_arg}"))
+    if meta.get("board") not in (None, board.name):
+        out.append(warn(f"{board.calibration_path} was made for board {meta['board']!r}, this is {board.name!r}",
+                        "run polypod calibrate zero and contacts for this robot"))
+    if not out:
+        out.append(ok(f"calibration {board.calibration_path}: every joint and leg"))
+    return out
+
+
+def budget_findings(board) -> list[Finding]:
+    from hal.budget import BusBudgetError, check_rate, max_rate_hz
+    try:
+        check_rate(board)
+    except BusBudgetError as e:
+        return [fail(str(e))]
+    return [ok(f"loop rate {board.loop.rate_hz:g} Hz fits the bus budget (at most {max_rate_hz(board):.0f} Hz)")]
+
+
+# ---------------------------------------------------------------- CLI
+def doctor(args) -> int:
+    board, findings = load_for_doctor(args)
+    calibration_broken = bool(findings)  # the board loaded, its calibration file did not
+    if board is not None:
+        findings += bus_findings(board, args.board, args.sysfs_root)
+        findings += i2c_findings(board)
+        if not calibration_broken:
+            findings += calibration_findings(board, args.board)
+        findings += budget_findings(board)
+    for f in findings:
+        print(f"{f.level:<5} {f.what}")
+        if f.fix:
+            print(f"      fix: {f.fix}")
+    problems = sum(f.level == "FAIL" for f in findings)
+    print(f"doctor: {problems} problem{'s' if problems != 1 else ''}" if problems else "doctor: ready to walk")
+    return 1 if problems else 0
+
+
+def register(sub) -> None:
+    p = sub.add_parser("doctor", help="check the robot: devices, servos, sensors, calibration, loop rate",
+                       description="Check that the robot is ready to walk; each problem with its fix. "
+                                   "Exit 1 while any remains.")
+    add_board_options(p, default=None)
+    p.add_argument("--sysfs-root", default="/sys", help=argparse_hidden())
+    p.set_defaults(func=doctor)
+
+
+def argparse_hidden():
+    import argparse
+    return argparse.SUPPRESS
+
