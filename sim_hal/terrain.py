@@ -97,12 +97,14 @@ class Terrain:
 class HeightGrid:
     """A measured terrain: CSV of block heights in centimetres.
 
-    One row per block along x (forward, row 0 first), one column per block across y
-    (leftmost column = the robot's left). Optional comment lines before the data set
-    `# block_cm = 10`, `# origin_x_cm = -100` (x of row 0's back edge; default: one
-    metre behind the head start) and `# origin_y_cm` (y of column 0's right edge;
-    default: the grid centred on the robot's path). Outside the grid the ground is
-    flat at height 0.
+    One row per block along x (forward, row 0 first), one column per block across y,
+    as the robot sees it from behind: the first column is its leftmost (largest y).
+    Optional comment lines before the data set `# block_cm = 10`, `# origin_x_cm =
+    -100` (x of row 0's back edge; default: one metre behind the head start) and
+    `# origin_y_cm` (y of the first column's left edge; default: the grid centred on
+    the path, half a block to the left for an odd number of columns). Origins are
+    whole blocks, so the grid's blocks are the simulators' blocks. Outside the grid
+    the ground is flat at height 0.
     """
 
     def __init__(self, path: str):
@@ -131,11 +133,16 @@ class HeightGrid:
         if self.block_m <= 0:
             raise TerrainError(f"{path}: block_cm must be > 0")
         self.h = np.array(rows, dtype=float) / 100.0
-        self.x0 = meta.get("origin_x_cm", -100.0) / 100.0
-        default_y0_cm = -self.h.shape[1] * self.block_m * 100.0 / 2.0   # centred on the path
-        self.y0 = meta.get("origin_y_cm", default_y0_cm) / 100.0
-        self._ix0 = round(self.x0 / self.block_m)
-        self._iy0 = round(self.y0 / self.block_m)
+        b_cm = self.block_m * 100.0
+        n_cols = self.h.shape[1]
+        self._ix0 = self._whole_blocks(meta.get("origin_x_cm", -100.0), b_cm, "origin_x_cm")
+        self._iy_left = self._whole_blocks(meta.get("origin_y_cm", math.ceil(n_cols / 2) * b_cm), b_cm, "origin_y_cm")
+
+    def _whole_blocks(self, cm: float, b_cm: float, key: str) -> int:
+        k = round(cm / b_cm)
+        if abs(k * b_cm - cm) > 1e-6:
+            raise TerrainError(f"{self.path}: {key} = {cm:g} is not a whole number of blocks ({b_cm:g} cm)")
+        return k
 
     def _number(self, text: str, lineno: int, key: str) -> float:
         try:
@@ -147,7 +154,7 @@ class HeightGrid:
         return v
 
     def block(self, ix: int, iy: int) -> float:
-        r, c = ix - self._ix0, iy - self._iy0
+        r, c = ix - self._ix0, self._iy_left - 1 - iy   # first column = largest y (the left)
         if 0 <= r < self.h.shape[0] and 0 <= c < self.h.shape[1]:
             return float(self.h[r, c])
         return 0.0
