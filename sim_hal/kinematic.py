@@ -76,7 +76,7 @@ the geometry above (sag h_l plus d_l sin theta - h_l2 (1 - cos theta)).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from hal.interfaces import ContactReading, Hal, contact_state
 from sim_hal.clock import VirtualClock
@@ -117,6 +117,10 @@ class KinematicParams:
     slip_regularisation_m_s: float = 1e-3  # eps of the smoothed Coulomb law; << toe speeds (~2 cm/s)
     max_step_s: float = 0.01        # longest integration step (the board's 100 Hz tick)
     gravity_m_s2: float = 9.81
+
+    def rigid_legs(self) -> "KinematicParams":
+        """The rigid-leg variant (paper appendix, "Compliant leg test"): knees never fold."""
+        return replace(self, knee_hold_fraction=math.inf)
 
 
 @dataclass(frozen=True)

@@ -40,12 +40,12 @@ def _rg_name(spec: str) -> str:
     return "flat" if spec == "rugose:0" else spec
 
 
-def cond(args, legs, terrain, controller, cycles, baseline=None, label=None, overrides=(), sim_params=(), **swept):
+def cond(args, legs, terrain, controller, cycles, baseline=None, label=None, overrides=(), rigid_legs=False, **swept):
     fields = {"legs": legs, "terrain": _rg_name(_terrain(args, terrain)),
               "controller": controller.split(":")[0], **swept}
     lab = label or "|".join(f"{k}={v}" for k, v in fields.items()) + f"|{controller}"
     trial = dict(board=BOARDS[legs], terrain=_terrain(args, terrain), cycles=args.cycles or cycles,
-                 controller=controller, sim=args.sim, overrides=tuple(overrides), sim_params=tuple(sim_params))
+                 controller=controller, sim=args.sim, overrides=tuple(overrides), rigid_legs=rigid_legs)
     return Condition(fields, trial, baseline, lab)
 
 
@@ -105,12 +105,12 @@ def _controller_comparison(args, terrain, cycles):
     conds = []
     for legs in _legs(args):
         best = _best_fixed_a_v(args, legs, terrain)
-        base = cond(args, legs, terrain, "open:0", cycles, a_v_deg=0)
+        base = cond(args, legs, terrain, "open:0", cycles, a_v_deg=0, condition="open loop, A_v 0")
         conds.append(base)
         conds.append(cond(args, legs, terrain, f"open:{best}", cycles, baseline=base.label, a_v_deg=best,
-                          label=f"best-open|{legs}"))
+                          condition="best fixed A_v", label=f"best-open|{legs}"))
         for mode in ("feedback", "model", "seek"):
-            conds.append(cond(args, legs, terrain, mode, cycles, baseline=base.label, a_v_deg=None))
+            conds.append(cond(args, legs, terrain, mode, cycles, baseline=base.label, a_v_deg=None, condition=mode))
     return measure(conds, args)
 
 
@@ -159,15 +159,13 @@ def frequency(args):
 
 
 def compliance(args):
-    from tools.trials import sim_params_class
-    rigid = sim_params_class(args.sim).rigid_legs_fields()
     conds = []
     for legs in _legs(args):
         for a in range(0, 41, 10):
             c = cond(args, legs, "rugose:0.32", f"open:{a}", 3, a_v_deg=a, legs_type="compliant")
             conds.append(c)
             conds.append(cond(args, legs, "rugose:0.32", f"open:{a}", 3, baseline=c.label, a_v_deg=a,
-                              legs_type="rigid", sim_params=rigid))
+                              legs_type="rigid", rigid_legs=True))
     return measure(conds, args)
 
 
@@ -184,13 +182,50 @@ def vertical_phase(args):
     return measure(conds, args)
 
 
+def measured_slip(board, seed: int = 1, cycles: int = 4):
+    """The slip-angle distribution and v_open measured on the kinematic simulator's
+    flat ground at A_v = 0, as the paper measured its robot's by motion capture: the
+    toes' ground-truth positions while touching, after one cycle to reach steady state."""
+    from firmware.controllers import make_controller
+    from firmware.models import slip_angles_from_trajectories, slip_distribution
+    from firmware.runtime import Firmware
+    from sim_hal.kinematic import KinematicSim
+
+    hal = KinematicSim(board, terrain="flat", seed=seed)
+    t_steady = board.loop.ramp_s + board.gait.period_s
+    xy, touching = [], []
+    read = hal.contacts.read
+
+    def read_and_record():
+        if hal.clock.now_s() >= t_steady:
+            tr = hal.truth()
+            xy.append([(x, y) for x, y, _ in tr.toe_m])
+            touching.append(tr.toe_touching)
+        return read()
+    hal.contacts.read = read_and_record
+    res = Firmware(board, hal, make_controller(board, "open:0"), log=_quiet()).run(cycles)
+    angles = slip_angles_from_trajectories(xy, 0.0, touching)   # the initial heading is +x
+    beta, pr = slip_distribution(angles)
+    steady = [c["displacement_bl"] for c in res.cycles[1:]]
+    v_open_m_s = sum(steady) / len(steady) * board.body_length_m / board.gait.period_s
+    return beta, pr, v_open_m_s
+
+
+def _quiet():
+    import logging
+    log = logging.getLogger("polypod.experiment")
+    log.setLevel(logging.ERROR)
+    return log
+
+
 def model_vs_sim(args):
     """Model 2's gamma against the simulated one over R_g x A_v, and the share of simulated
-    (gamma, v/v_open) cycle points inside Model 1's band."""
+    (gamma, v/v_open) cycle points inside Model 1's band (slip angles and v_open measured
+    on the simulator's flat ground, k from the geometry and that v_open)."""
     import numpy as np
 
     import boards
-    from firmware.models import ContactModel, flat_ground_slip, speed_band
+    from firmware.models import ContactModel, k_from_geometry, speed_band
     conds = []
     grid_rg = (0.0, 0.08, 0.17, 0.25, 0.32)
     for legs in _legs(args):
@@ -201,15 +236,17 @@ def model_vs_sim(args):
     for legs in _legs(args):
         board = boards.load_board(BOARDS[legs])
         model = ContactModel(board)
-        beta, pr, k = flat_ground_slip(board)
+        beta, pr, v_open_m_s = measured_slip(board, args.seed)
+        k = k_from_geometry(board, v_open_m_s)
         mine = [(c, r) for c, r in zip(conds, rows) if r["legs"] == legs]
         v_open = next(r["speed_blc_mean"] for c, r in mine if r["r_g"] == 0 and r["a_v_deg"] == 0)
         for c, r in mine:
             r["gamma_model"] = float(model.gamma(r["r_g"], math.radians(r["a_v_deg"])))
-            pts = [(g, v / v_open) for o in c.outcomes for g, v, _ in o.cycle_points if g is not None and v_open > 0]
+            pts = [(g, v / v_open) for o in c.outcomes for g, v, _ in o.cycle_points
+                   if g is not None and v is not None and v_open > 0]
             if pts:
                 band = speed_band(beta, pr, np.array([p[0] for p in pts]), k)
-                inside = [(lo - 1e-9) <= v <= (hi + 1e-9) for (g, v), lo, hi in zip(pts, band.low, band.high)]
+                inside = [lo - 1e-9 <= v <= hi + 1e-9 for (_, v), lo, hi in zip(pts, band.speed_low, band.speed_high)]
                 r["inside_band_share"] = sum(inside) / len(inside)
             else:
                 r["inside_band_share"] = math.nan

@@ -28,6 +28,7 @@ class Trial:
     sim: str = "kinematic"
     overrides: tuple[str, ...] = ()
     sim_params: tuple[tuple[str, object], ...] = ()   # fields of the simulator's params to replace
+    rigid_legs: bool = False                          # the simulator's rigid-leg variant
     coordination_shift_rad: float = 0.0
 
 
@@ -57,7 +58,10 @@ def run_trial(t: Trial) -> Outcome:
     from sim_hal.terrain import make_terrain
 
     board = boards.load_board(t.board, t.overrides)
-    params = replace(sim_params_class(t.sim)(), **dict(t.sim_params)) if t.sim_params else None
+    params = None
+    if t.sim_params or t.rigid_legs:
+        params = replace(sim_params_class(t.sim)(), **dict(t.sim_params))
+        params = params.rigid_legs() if t.rigid_legs else params
     hal = build_hal(board, t.sim, terrain=make_terrain(t.terrain, seed=t.seed), seed=t.seed, params=params)
     log = logging.getLogger("polypod.trial")
     log.setLevel(logging.ERROR)

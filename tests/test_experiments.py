@@ -1,0 +1,83 @@
+"""Every experiment runs from the CLI in a short mode; rows carry the documented keys
+and every figure is finite. `polypod plot` draws both figures of a run."""
+import json
+import math
+
+import pytest
+
+from tools.cli import main
+
+KEYS = {"legs", "terrain", "controller", "trials", "speed_blc_mean", "speed_blc_std", "gamma_mean"}
+SWEPT = {"av-sweep": "a_v_deg", "kp-sweep": "k_p_deg", "update-rate": "update_every_cycles",
+         "frequency": "frequency_hz", "vertical-phase": "vertical_phase_deg", "compliance": "a_v_deg",
+         "model-vs-sim": "a_v_deg"}
+EXPECTED_ROWS = {"av-sweep": 18, "feedback": 5, "composite": 5, "kp-sweep": 7, "update-rate": 4,
+                 "frequency": 9, "compliance": 10, "vertical-phase": 16, "model-vs-sim": 30}
+
+
+def run_json(capsys, *argv):
+    assert main(list(argv)) == 0
+    return json.loads(capsys.readouterr().out)
+
+
+def finite(v):
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
+@pytest.mark.parametrize("name", sorted(EXPECTED_ROWS))
+def test_experiment_short_mode(capsys, name):
+    out = run_json(capsys, "experiment", name, "--sim", "kinematic", "--trials", "2", "--cycles", "2",
+                   "--legs", "8", "--quiet", "--json")
+    rows = out["rows"]
+    assert out["experiment"] == name and out["trials"] == 2
+    assert len(rows) == EXPECTED_ROWS[name]
+    for r in rows:
+        assert KEYS <= set(r)
+        assert r["legs"] == 8 and r["trials"] == 2
+        assert r["controller"] in ("open", "feedback", "model", "seek")
+        for k in ("speed_blc_mean", "speed_blc_std", "gamma_mean"):
+            assert finite(r[k]), (k, r)
+        if name in SWEPT:
+            assert finite(r[SWEPT[name]])
+        if r.get("baseline"):
+            assert finite(r["diff_blc"])
+    if name == "feedback":
+        assert [r["controller"] for r in rows] == ["open", "open", "feedback", "model", "seek"]
+        assert rows[0]["a_v_deg"] == 0 and rows[1]["condition"] == "best fixed A_v"
+    if name == "model-vs-sim":
+        assert all(0 <= r["gamma_model"] <= 1 and 0 <= r["inside_band_share"] <= 1 for r in rows)
+        flat0 = next(r for r in rows if r["r_g"] == 0 and r["a_v_deg"] == 0)
+        assert flat0["gamma_model"] == pytest.approx(1.0)
+
+
+def test_paired_trials_use_the_same_terrains(capsys):
+    # two conditions with the same controller and terrain are the same trials: zero difference
+    out = run_json(capsys, "experiment", "vertical-phase", "--sim", "kinematic", "--trials", "2",
+                   "--cycles", "1", "--legs", "8", "--quiet", "--json", "--workers", "1")
+    rows = out["rows"]
+    assert rows[0]["vertical_phase_deg"] == 0 and "diff_blc" not in rows[0]
+    again = run_json(capsys, "experiment", "vertical-phase", "--sim", "kinematic", "--trials", "2",
+                     "--cycles", "1", "--legs", "8", "--quiet", "--json")  # process pool, same seeds
+    assert [r["speed_blc_mean"] for r in again["rows"]] == [r["speed_blc_mean"] for r in rows]
+
+
+def test_experiment_plot_and_run_plot(tmp_path, capsys):
+    png = tmp_path / "kp.png"
+    assert main(["experiment", "kp-sweep", "--sim", "kinematic", "--trials", "2", "--cycles", "1",
+                 "--quiet", "--plot", str(png)]) == 0
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    tel = tmp_path / "run.jsonl"
+    assert main(["run", "--cycles", "3", "--telemetry", str(tel), "--board", "centipede8"]) == 0
+    capsys.readouterr()
+    assert main(["plot", str(tel), "--out", str(tmp_path / "fig")]) == 0
+    printed = capsys.readouterr().out.split()
+    assert [p.rsplit("/", 1)[1] for p in printed] == ["contact_map.png", "gamma_av.png"]
+    for p in printed:
+        assert open(p, "rb").read(8) == b"\x89PNG\r\n\x1a\n"
+
+
+def test_plot_rejects_a_file_that_is_not_telemetry(tmp_path, capsys):
+    bad = tmp_path / "x.jsonl"
+    bad.write_text("hello\n")
+    assert main(["plot", str(bad), "--out", str(tmp_path)]) == 2
+    assert "no header or no completed cycle" in capsys.readouterr().err
