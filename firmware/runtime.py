@@ -55,7 +55,8 @@ def smoothstep(x: float) -> float:
 
 class Firmware:
     def __init__(self, board, hal, controller: AmplitudeController | None = None, telemetry: Telemetry | None = None,
-                 notifier=None, log: logging.Logger | None = None, gait: Gait | None = None, run_info: dict | None = None):
+                 notifier=None, log: logging.Logger | None = None, gait: Gait | None = None, run_info: dict | None = None,
+                 stop_on_tracking: bool = True):
         self.board, self.hal = board, hal
         self.gait = gait or Gait(board)
         self.controller = controller or make_controller(board)
@@ -68,6 +69,10 @@ class Firmware:
         self.slots_per_update = int(round(2 * board.controller.update_every_cycles))
         self.contact = ContactRatio(self.n_legs, board.safety.stuck_transitions, self.slots_per_update)
         self.monitor = TrackingMonitor(board)
+        # False only in simulated experiments: a joint jammed against a block is counted
+        # (event "stall") and the walk goes on, as the paper's robot walked on
+        self.stop_on_tracking = stop_on_tracking
+        self.stalls = 0
         self._stop_reason: str | None = None
         self._last_warn = -math.inf
         self._warned_overruns = 0
@@ -195,7 +200,14 @@ class Firmware:
             contact.add(stance, reading.states, (t_g % gait.period_s) / gait.period_s)
             cyc.add(reading.counts, blend.target_rad, a_applied)
             win_sum, win_n = win_sum + a_applied, win_n + 1
-            self.monitor.check(hal.clock.now_s(), prev_goals, present)
+            try:
+                self.monitor.check(hal.clock.now_s(), prev_goals, present)
+            except TrackingFault as e:
+                if self.stop_on_tracking:
+                    raise
+                self.stalls += 1
+                hal.emit("stall", joint=e.joint, message=str(e))
+                self.monitor.reset()
             hal.joints.write(goals)
             goals, prev_goals = prev_goals, goals
             for ev in hal.drain_events():
@@ -290,6 +302,7 @@ class Firmware:
             "ticks": loop.ticks if loop else 0,
             "overruns": loop.overruns if loop else 0,
             "missed_periods": loop.missed if loop else 0,
+            "stalls": self.stalls,
             "first_tick_unix_s": loop.first_tick_unix_s if loop else None,
             "final_goal_deg": [round(math.degrees(g), 3) for g in getattr(self, "final_goals", [])],
         }

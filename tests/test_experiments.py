@@ -81,3 +81,15 @@ def test_plot_rejects_a_file_that_is_not_telemetry(tmp_path, capsys):
     bad.write_text("hello\n")
     assert main(["plot", str(bad), "--out", str(tmp_path)]) == 2
     assert "no header or no completed cycle" in capsys.readouterr().err
+
+
+def test_an_experiment_on_the_physics_simulator(capsys):
+    out = run_json(capsys, "experiment", "kp-sweep", "--sim", "physics", "--trials", "2", "--cycles", "1",
+                   "--quiet", "--json")
+    assert out["sim"] == "physics"
+    rows = out["rows"]
+    assert [r["k_p_deg"] for r in rows] == [0, 30, 60, 90, 120, 150, 180]
+    for r in rows:
+        assert r["legs"] == 12 and r["controller"] == "feedback"
+        assert all(finite(r[k]) for k in ("speed_blc_mean", "speed_blc_std", "gamma_mean"))
+    assert rows[0]["a_v_deg_mean"] == 0.0          # K_p = 0: the plain gait

@@ -4,6 +4,7 @@ Never timing assertions in tests: this prints what the machine does.
 """
 from __future__ import annotations
 
+import importlib
 import json
 import math
 import statistics
@@ -16,6 +17,7 @@ import boards
 EXTRA_BENCHES = (  # (title, "module:function"); each function(board_name) -> list[str]
     ("models", "firmware.models:bench"),
     ("hardware", "tools.bench_hardware:run"),
+    ("physics", "tools.sim_study_cmd:bench"),
 )
 
 
@@ -150,8 +152,8 @@ def bench(args) -> int:
             print(f"  simulated hour ({wall:.0f} s wall): RSS {r1:.1f} MiB at 6 min, {r2:.1f} MiB at 60 min")
             for title, target in EXTRA_BENCHES:
                 mod, fn = target.split(":")
-                import importlib
+                print(f"  {title}:")
                 for line in getattr(importlib.import_module(mod), fn)(name):
-                    print(f"  {title}: {line}")
+                    print(f"    {line}")
     print(f"polypod run: first tick {startup_s():.2f} s after start (target <= 0.5 s)")
     return 0

@@ -11,7 +11,8 @@ import sys
 from boards import BoardError
 
 COMMANDS = ("tools.run_cmd", "tools.gait_cmd", "tools.budget_cmd", "tools.bench_cmd", "tools.experiment_cmd",
-            "tools.plot_cmd", "tools.model_cmd", "tools.service_cmd", "tools.calibrate_cmd", "tools.doctor_cmd")
+            "tools.plot_cmd", "tools.model_cmd", "tools.service_cmd", "tools.calibrate_cmd", "tools.doctor_cmd",
+            "tools.sim_study_cmd")
 EXIT_USAGE = 2
 
 

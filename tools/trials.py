@@ -30,6 +30,7 @@ class Trial:
     sim_params: tuple[tuple[str, object], ...] = ()   # fields of the simulator's params to replace
     rigid_legs: bool = False                          # the simulator's rigid-leg variant
     coordination_shift_rad: float = 0.0
+    stop_on_tracking: bool = False   # experiments count a jammed joint ("stall") and walk on
 
 
 @dataclass
@@ -39,6 +40,8 @@ class Outcome:
     gamma_mean: float | None
     a_v_deg_mean: float
     cycle_points: list[tuple[float | None, float, float]] = field(default_factory=list)  # (gamma, BLC, A_v deg)
+    stalls: int = 0
+    sim_s: float = 0.0               # simulated time the trial took, ramps included
 
 
 def sim_params_class(sim: str):
@@ -66,13 +69,14 @@ def run_trial(t: Trial) -> Outcome:
     log = logging.getLogger("polypod.trial")
     log.setLevel(logging.ERROR)
     fw = Firmware(board, hal, make_controller(board, t.controller), log=log,
-                  gait=Gait(board, coordination_shift_rad=t.coordination_shift_rad))
+                  gait=Gait(board, coordination_shift_rad=t.coordination_shift_rad),
+                  stop_on_tracking=t.stop_on_tracking)
     res = fw.run(t.cycles)
     if res.exit_code != 0:
         raise RuntimeError(f"trial {t} stopped: {res.stop_reason}")
     pts = [(c["gamma"], c["displacement_bl"], c["a_v_deg"]) for c in res.cycles]
     s = res.summary
-    return Outcome(t, s["speed_blc_mean"], s["gamma_mean"], s["a_v_deg_mean"], pts)
+    return Outcome(t, s["speed_blc_mean"], s["gamma_mean"], s["a_v_deg_mean"], pts, s["stalls"], hal.clock.now_s())
 
 
 def default_executor(workers: int | None = None) -> Executor | None:
