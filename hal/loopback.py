@@ -20,6 +20,9 @@ class ManualClock:
     def sleep_until(self, deadline_s: float) -> None:
         self.t = max(self.t, deadline_s)
 
+    def advance(self, dt_s: float) -> None:
+        self.t += dt_s
+
 
 class _Joints:
     def __init__(self, n: int):

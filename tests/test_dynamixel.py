@@ -14,7 +14,7 @@ import pytest
 import boards
 from hal.dynamixel import MODELS, DynamixelJoints, joint_to_ticks, open_port, ticks_to_joint
 from hal.interfaces import HalConfigError, HalFault
-from tests.emulators import EMULATOR_LATENCY_MS, ManualClock, emulator_board
+from tests.emulators import EMULATOR_LATENCY_MS, Events, ManualClock, emulator_board
 from tests.emulators.dynamixel_emulator import DynamixelEmulator, ax12a, servos_for_board, two_xl430, xl430
 
 # offsets chosen so that no limit falls on a half tick
@@ -31,14 +31,6 @@ XL_IDS = [j.id for j in BOARD12.joints if j.model != "ax12a"]
 def flip_leg_lift_1(text):
     return text.replace('[joints.leg_lift_1]\nmodel = "ax12a"\nbus = "dxl"\nid = 14\norientation = 1',
                         '[joints.leg_lift_1]\nmodel = "ax12a"\nbus = "dxl"\nid = 14\norientation = -1')
-
-
-class Events(list):
-    def __call__(self, kind, **data):
-        self.append({"kind": kind, **data})
-
-    def kinds(self, kind):
-        return [e for e in self if e["kind"] == kind]
 
 
 @pytest.fixture

@@ -6,16 +6,8 @@ import pytest
 import boards
 from hal.interfaces import CONTACT, NO_CONTACT, UNKNOWN, HalConfigError
 from hal.mpr121 import Mpr121Contacts
-from tests.emulators import ManualClock
+from tests.emulators import Events, ManualClock
 from tests.emulators.mpr121_model import FakeSMBus, MPR121Model, install
-
-
-class Events(list):
-    def __call__(self, kind, **data):
-        self.append({"kind": kind, **data})
-
-    def kinds(self, kind):
-        return [e for e in self if e["kind"] == kind]
 
 
 @pytest.fixture

@@ -6,6 +6,8 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
+from hal import loopback
+
 
 def board_file(directory, device: str, base: str = "centipede12", calibration: str | None = None,
                edit=None, filename: str = "hw.toml") -> Path:
@@ -27,20 +29,22 @@ def board_file(directory, device: str, base: str = "centipede12", calibration: s
     return path
 
 
-class ManualClock:
-    """A HAL clock the test moves by hand (budgets and health periods run on it)."""
+class ManualClock(loopback.ManualClock):
+    """A HAL clock the test moves by hand (budgets and health periods run on it); it
+    starts at 100 s so that a budget measured from 0 instead of its start would show."""
 
     def __init__(self, start_s: float = 100.0):
-        self.t = start_s
+        super().__init__(start_s)
 
-    def now_s(self) -> float:
-        return self.t
 
-    def sleep_until(self, deadline_s: float) -> None:
-        self.t = max(self.t, deadline_s)
+class Events(list):
+    """An `emit` callable that keeps the events for the test."""
 
-    def advance(self, dt_s: float) -> None:
-        self.t += dt_s
+    def __call__(self, kind, **data):
+        self.append({"kind": kind, **data})
+
+    def kinds(self, kind):
+        return [e for e in self if e["kind"] == kind]
 
 
 # A latency allowance for boards that point at the emulator: the emulator answers from
