@@ -26,7 +26,7 @@ from firmware.gait import AmplitudeBlend, Gait
 from firmware.loop import FixedRate
 from firmware.safety import TrackingFault, TrackingMonitor
 from firmware.telemetry import Telemetry
-from hal.interfaces import HalError
+from hal.interfaces import HalConfigError, HalError
 
 EXIT_OK, EXIT_FAULT = 0, 3
 OVERRUN_WARN_EVERY_S = 5.0  # throttle: at most one overrun warning per this long
@@ -90,6 +90,13 @@ class Firmware:
         goals = [0.0] * len(self.board.joints)
         try:
             hal.configure()
+        except HalConfigError:
+            # misconfiguration (device missing, permission, model mismatch): nothing moved,
+            # so no safe-stop sequence; the caller prints the one line
+            self._close_quietly()
+            self.telemetry.close()
+            raise
+        try:
             hal.activate()
             self.loop = FixedRate(hal.clock, self.dt)
             self.loop.start()
@@ -230,12 +237,15 @@ class Firmware:
                 self.final_goals = [0.0] * len(goals)
         except (HalError, OSError) as e:
             self.log.error("stop ramp aborted (%s): torque off now", e)
-        for step in (hal.deactivate, hal.close):
+        self._close_quietly(hal.deactivate)
+        self.log.info("torque off")
+
+    def _close_quietly(self, *first) -> None:
+        for step in (*first, self.hal.close):
             try:
                 step()
             except (HalError, OSError) as e:
                 self.log.error("%s failed: %s", step.__name__, e)
-        self.log.info("torque off")
 
     # ------------------------------------------------------------ records
     def _warn_overrun(self, t_g: float) -> None:

@@ -161,7 +161,8 @@ def test_polypod_run_hardware_with_a_missing_serial_device_says_which_and_the_fi
     install(monkeypatch, {0x5A: MPR121Model(0x5A)})
     path = board_file(tmp_path, str(tmp_path / "ttyUSB3"))
     code = main(["run", "--hardware", "--board", str(path), "--cycles", "1"])
-    err = capsys.readouterr().err
-    assert code == 3
-    line = [ln for ln in err.splitlines() if "ttyUSB3" in ln]
-    assert len(line) == 1 and "not found" in line[0] and "buses.dxl.device" in line[0]
+    out = capsys.readouterr()
+    assert code == 2                                        # misconfiguration: nothing moved
+    lines = out.err.strip().splitlines()
+    assert len(lines) == 1 and "ttyUSB3" in lines[0] and "not found" in lines[0] and "buses.dxl.device" in lines[0]
+    assert "torque off" not in out.out                      # no safe-stop sequence: nothing was on

@@ -9,6 +9,7 @@ import os
 import sys
 
 from boards import BoardError
+from hal.interfaces import HalConfigError
 
 COMMANDS = ("tools.run_cmd", "tools.gait_cmd", "tools.budget_cmd", "tools.bench_cmd", "tools.experiment_cmd",
             "tools.plot_cmd", "tools.model_cmd", "tools.service_cmd", "tools.calibrate_cmd", "tools.doctor_cmd",
@@ -38,8 +39,9 @@ def main(argv: list[str] | None = None) -> int:
         # the reader (e.g. `| head`) closed early: not an error of ours
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0
-    except (BoardError, ValueError, OSError) as e:
-        # ValueError covers TerrainError and controller specs; OSError a file the user named
+    except (BoardError, ValueError, OSError, HalConfigError) as e:
+        # ValueError covers TerrainError and controller specs; OSError a file the user named;
+        # HalConfigError a device that is missing, not ours to open, or not what the board says
         return fail(str(e))
     except KeyboardInterrupt:
         return 130
