@@ -33,16 +33,21 @@ def register(sub) -> None:
     p.set_defaults(func=run)
 
 
+def terrain_spec(args) -> str | None:
+    if args.hardware:
+        return None
+    return f"file:{args.terrain_file}" if args.terrain_file else (args.terrain or DEFAULT_TERRAIN)
+
+
 def build(args, board):
-    """The HAL the options ask for (kept here so experiments and tests build the same)."""
+    """The HAL the options ask for."""
     from hal.factory import build_hal
     if args.hardware:
         from hal.budget import check_rate
         check_rate(board)
         return build_hal(board, "hardware")
     from sim_hal.terrain import make_terrain
-    spec = f"file:{args.terrain_file}" if args.terrain_file else (args.terrain or DEFAULT_TERRAIN)
-    return build_hal(board, args.sim, terrain=make_terrain(spec, seed=args.seed), seed=args.seed,
+    return build_hal(board, args.sim, terrain=make_terrain(terrain_spec(args), seed=args.seed), seed=args.seed,
                      realtime=args.realtime)
 
 
@@ -66,8 +71,7 @@ def run(args) -> int:
     log = setup_logging(args.log_level, cycles_to_stderr=args.json)
     controller = make_controller(board, args.controller)
     hal = build(args, board)
-    terrain = None if args.hardware else (f"file:{args.terrain_file}" if args.terrain_file else args.terrain or DEFAULT_TERRAIN)
-    info = {"backend": "hardware" if args.hardware else args.sim, "terrain": terrain,
+    info = {"backend": "hardware" if args.hardware else args.sim, "terrain": terrain_spec(args),
             "seed": None if args.hardware else args.seed, "argv": sys.argv[1:]}
     fw = Firmware(board, hal, controller, Telemetry(args.telemetry), _notifier(), log, run_info=info)
     for sig in (signal.SIGINT, signal.SIGTERM):
