@@ -73,6 +73,8 @@ class Firmware:
         # (event "stall") and the walk goes on, as the paper's robot walked on
         self.stop_on_tracking = stop_on_tracking
         self.stalls = 0
+        self.loop: FixedRate | None = None     # exists from activation on
+        self.final_goals: list[float] = []
         self._stop_reason: str | None = None
         self._last_warn = -math.inf
         self._warned_overruns = 0
@@ -230,7 +232,7 @@ class Firmware:
         hal = self.hal
         self.final_goals = list(goals)
         try:
-            if getattr(self, "loop", None) is not None:
+            if self.loop is not None:
                 self.log.info("stopping (%s): ramp to the neutral pose over %.1f s",
                               self._stop_reason or "done", self.board.loop.stop_ramp_s)
                 self._ramp(goals, [0.0] * len(goals), self.board.loop.stop_ramp_s)
@@ -261,7 +263,7 @@ class Firmware:
                 "board_sha256": b.board_sha256, "calibration_sha256": b.calibration_sha256 or None,
                 "controller": self.controller.name, "rate_hz": b.loop.rate_hz, "period_s": b.gait.period_s,
                 "legs": list(b.leg_names), "joints": list(b.joint_names),
-                "simulated": bool(getattr(self.hal, "is_simulated", False)), **self.run_info}
+                "simulated": self.hal.is_simulated, **self.run_info}
 
     def _cycle_record(self, cycle, t_g, cyc, a_v_next, odo0, odo, goals, present) -> dict:
         summ = self.contact.cycle_summary()
@@ -301,7 +303,7 @@ class Firmware:
         cyc = result.cycles
         disp = [c["displacement_bl"] for c in cyc if c["displacement_bl"] is not None]
         gam = [c["gamma"] for c in cyc if c["gamma"] is not None]
-        loop = getattr(self, "loop", None)
+        loop = self.loop
         return {
             "cycles": len(cyc),
             "speed_blc_mean": sum(disp) / len(disp) if disp else None,
@@ -314,7 +316,7 @@ class Firmware:
             "missed_periods": loop.missed if loop else 0,
             "stalls": self.stalls,
             "first_tick_unix_s": loop.first_tick_unix_s if loop else None,
-            "final_goal_deg": [round(math.degrees(g), 3) for g in getattr(self, "final_goals", [])],
+            "final_goal_deg": [round(math.degrees(g), 3) for g in self.final_goals],
         }
 
 
