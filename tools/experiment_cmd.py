@@ -71,12 +71,12 @@ def measure(conds: list[Condition], args) -> list[dict]:
                "a_v_deg_mean": mean_std([o.a_v_deg_mean for o in c.outcomes])[0]}
         if c.baseline:
             base = by_label[c.baseline]
-            d, se = paired_difference(speeds, [o.speed_blc for o in base.outcomes])
-            bm = mean_std([o.speed_blc for o in base.outcomes])[0]
+            base_speeds = [o.speed_blc for o in base.outcomes]
+            d, se = paired_difference(speeds, base_speeds)
+            bm, bs = mean_std(base_speeds)
             row.update(baseline=base.label, diff_blc=d, diff_se_blc=se,
-                       gain=d / bm if bm and math.isfinite(bm) and bm > 0 else math.nan,
-                       std_ratio=s / mean_std([o.speed_blc for o in base.outcomes])[1]
-                       if mean_std([o.speed_blc for o in base.outcomes])[1] else math.nan)
+                       gain=d / bm if math.isfinite(bm) and bm > 0 else math.nan,
+                       std_ratio=s / bs if bs else math.nan)
         rows.append(row)
     return rows
 
