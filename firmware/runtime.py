@@ -17,6 +17,7 @@ from __future__ import annotations
 import logging
 import math
 import time
+from collections import deque
 from dataclasses import dataclass, field
 
 from firmware import __version__
@@ -41,10 +42,31 @@ class _NullNotifier:
 
 @dataclass
 class RunResult:
-    cycles: list[dict] = field(default_factory=list)
+    """Cycle records (all of them for a bounded run; the last `KEEP_LAST_CYCLES` of a run
+    until stopped, so a robot walking for days keeps flat memory: the telemetry file
+    has them all), the summary, why it stopped."""
+
+    cycles: list[dict] | deque = field(default_factory=list)
     summary: dict = field(default_factory=dict)
     stop_reason: str = "completed"
     exit_code: int = EXIT_OK
+    completed: int = 0                 # cycles walked
+    _sums: dict = field(default_factory=lambda: {"disp": [0.0, 0], "gamma": [0.0, 0], "a_v": [0.0, 0]})
+
+    def add(self, rec: dict) -> None:
+        self.cycles.append(rec)
+        self.completed += 1
+        for key, value in (("disp", rec["displacement_bl"]), ("gamma", rec["gamma"]), ("a_v", rec["a_v_deg"])):
+            if value is not None:
+                self._sums[key][0] += value
+                self._sums[key][1] += 1
+
+    def mean(self, key: str) -> float | None:
+        total, n = self._sums[key]
+        return total / n if n else None
+
+
+KEEP_LAST_CYCLES = 100
 
 
 def smoothstep(x: float) -> float:
@@ -87,7 +109,8 @@ class Firmware:
 
     def run(self, cycles: float | None = None) -> RunResult:
         """Configure, activate, walk `cycles` gait cycles (None or 0: until stopped), stop safely."""
-        hal, result = self.hal, RunResult()
+        hal = self.hal
+        result = RunResult() if cycles else RunResult(cycles=deque(maxlen=KEEP_LAST_CYCLES))
         self.telemetry.write("header", self._header())
         goals = [0.0] * len(self.board.joints)
         try:
@@ -195,11 +218,11 @@ class Firmware:
                     odo = hal.odometry_m()
                     rec = self._cycle_record(closed // 2, t_g, cyc, a_v, odo0, odo, prev_goals, present)
                     odo0 = odo
-                    result.cycles.append(rec)
+                    result.add(rec)
                     self.telemetry.write("cycle", rec)
                     self._log_cycle(rec)
                     cyc = _CycleAccumulator(self.n_legs)
-                    if len(result.cycles) >= target_cycles:
+                    if result.completed >= target_cycles:
                         return prev_goals
             if self._stop_reason:
                 return prev_goals
@@ -300,15 +323,12 @@ class Firmware:
                       rec["loop"]["lateness_ms"]["p99"], rec["loop"]["missed_periods"])
 
     def _summary(self, result: RunResult) -> dict:
-        cyc = result.cycles
-        disp = [c["displacement_bl"] for c in cyc if c["displacement_bl"] is not None]
-        gam = [c["gamma"] for c in cyc if c["gamma"] is not None]
         loop = self.loop
         return {
-            "cycles": len(cyc),
-            "speed_blc_mean": sum(disp) / len(disp) if disp else None,
-            "gamma_mean": sum(gam) / len(gam) if gam else None,
-            "a_v_deg_mean": sum(c["a_v_deg"] for c in cyc) / len(cyc) if cyc else None,
+            "cycles": result.completed,
+            "speed_blc_mean": result.mean("disp"),
+            "gamma_mean": result.mean("gamma"),
+            "a_v_deg_mean": result.mean("a_v"),
             "stop_reason": result.stop_reason,
             "exit_code": result.exit_code,
             "ticks": loop.ticks if loop else 0,

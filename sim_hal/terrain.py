@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import csv
 import math
+from array import array
 from dataclasses import dataclass
 
 import numpy as np
@@ -24,6 +25,7 @@ import numpy as np
 BLOCK_M = 0.10          # paper: 10 cm x 10 cm blocks
 SIGMA_PER_RG_M = 0.15   # paper: sigma of adjacent differences = 15 R_g cm
 CHUNK = 32              # blocks per chunk side
+MAX_CHUNKS = 64         # chunks kept (3.2 m x 3.2 m each): a walk regenerates the rest on demand
 
 
 class TerrainError(ValueError):
@@ -65,12 +67,13 @@ class Terrain:
         cx, cy = ix // CHUNK, iy // CHUNK
         chunk = self._chunks.get((cx, cy))
         if chunk is None:
-            if len(self._chunks) > 256:   # a long walk: keep memory flat
+            if len(self._chunks) >= MAX_CHUNKS:   # a long walk: keep memory flat
                 self._chunks.clear()
             rng = np.random.default_rng([self.seed & 0xFFFFFFFF, cx & 0xFFFFFFFF, cy & 0xFFFFFFFF])
-            chunk = rng.standard_normal((CHUNK, CHUNK)).tolist()
+            # a flat array of doubles: 8 KiB a chunk, and indexing it is as fast as a list's
+            chunk = array("d", rng.standard_normal(CHUNK * CHUNK))
             self._chunks[(cx, cy)] = chunk
-        return chunk[ix - cx * CHUNK][iy - cy * CHUNK]
+        return chunk[(ix - cx * CHUNK) * CHUNK + iy - cy * CHUNK]
 
     def block_height_m(self, ix: int, iy: int) -> float:
         """Height of block (ix, iy), the block covering [ix b, (ix+1) b) x [iy b, (iy+1) b)."""

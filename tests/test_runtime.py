@@ -175,3 +175,27 @@ def test_overrun_skips_periods_and_gait_time_follows_deadlines(board12):
     assert res.summary["missed_periods"] == 4 and res.summary["overruns"] == 1
     assert res.cycles[0]["loop"]["missed_periods"] == 4
     assert res.cycles[1]["t_s"] == pytest.approx(12.0)
+
+
+def test_a_run_until_stopped_keeps_flat_memory_and_full_summary():
+    import boards
+    from firmware.runtime import KEEP_LAST_CYCLES
+    board = boards.load_board("centipede8", ["gait.period_s=0.5", "loop.ramp_s=0.1", "loop.stop_ramp_s=0.1"])
+    hal = LoopbackHal(board, pattern=ideal(board, drop=(0,)))   # L1's toe never reads contact
+    fw = Firmware(board, hal, make_controller(board, "open:10"), log=quiet())
+
+    class StopAt:
+        def write(self, kind, record):
+            if kind == "cycle" and record["cycle"] == KEEP_LAST_CYCLES + 30:
+                fw.request_stop("enough")
+
+        def close(self):
+            pass
+    fw.telemetry = StopAt()
+    res = fw.run(None)
+    assert res.summary["cycles"] == KEEP_LAST_CYCLES + 30
+    assert len(res.cycles) == KEEP_LAST_CYCLES and res.cycles[0]["cycle"] == 31
+    # L1 is found stuck within 4 cycles (8 transitions) and left out: gamma is the 7 good legs'
+    assert res.cycles[-1]["faulty_legs"] == ["L1"] and res.cycles[-1]["gamma"] == pytest.approx(1.0, abs=0.02)
+    assert 0.99 < res.summary["gamma_mean"] < 1.0
+    assert res.summary["a_v_deg_mean"] == pytest.approx(10.0)

@@ -101,7 +101,8 @@ def startup_s() -> float:
 
 
 def rss_over_hour(board) -> tuple[float, float, float]:
-    """RSS (MiB) after 1/10 and all of a simulated hour, and the wall time it took."""
+    """RSS (MiB) after 1/10 and all of a simulated hour of a run until stopped (as the
+    service runs), and the wall time it took."""
     from firmware.runtime import Firmware
     from firmware.telemetry import Telemetry
     from sim_hal.kinematic import KinematicSim
@@ -114,10 +115,13 @@ def rss_over_hour(board) -> tuple[float, float, float]:
         def write(self, kind, record):
             if kind == "cycle" and record["cycle"] in (cycles // 10, cycles):
                 marks[record["cycle"]] = _rss_mib()
+                if record["cycle"] == cycles:
+                    fw.request_stop("simulated hour done")
 
     hal = KinematicSim(board, terrain=make_terrain("rugose:0.32", seed=2), seed=2)
+    fw = Firmware(board, hal, telemetry=Probe(None), log=_quiet())
     t0 = time.perf_counter()
-    Firmware(board, hal, telemetry=Probe(None), log=_quiet()).run(cycles)
+    fw.run(None)
     return marks.get(cycles // 10, math.nan), marks.get(cycles, math.nan), time.perf_counter() - t0
 
 
