@@ -20,6 +20,7 @@ from dataclasses import dataclass
 
 from hal.dynamixel import AX_HEALTH_SIZE, HEALTH_PERIOD_S, MODELS, XL_HEALTH_SIZE, XL_POS_HEALTH_SIZE
 from hal.interfaces import HalConfigError
+from hal.mpr121 import MODE_CHECK_PERIOD_S
 
 BUS_SHARE = 0.75
 BITS_PER_UART_BYTE = 10
@@ -105,6 +106,10 @@ def transactions(board, sync_read_xl: bool | None = None) -> list[Transaction]:
         t = i2c_block_read_bits(n) / s.i2c_clock_hz * 1e3
         out.append(Transaction("i2c", f"MPR121 {chip.name} (0x{chip.address:02X}) block read, {n} bytes",
                                2, n, t, 1))
+        # its run-mode check (ECR read back): one chip a tick, each about once a second
+        out.append(Transaction("i2c", f"MPR121 {chip.name} ECR read-back (reset check)", 2, 1,
+                               i2c_block_read_bits(1) / s.i2c_clock_hz * 1e3, max(1.0, MODE_CHECK_PERIOD_S * rate),
+                               "mprcheck"))
     return out
 
 

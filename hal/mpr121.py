@@ -9,8 +9,12 @@ not used, so its baseline-tracking pitfall (a toe grounded at start-up absorbed
 into the baseline, hardware.md) cannot bite: baseline tracking is switched off.
 
 I2C errors are retried once; then the chip's legs are UNKNOWN for the tick. A chip
-failing past its error budget is a sensor fault (the firmware holds A_v). smbus2 is
-imported inside functions so the simulator runs on any machine.
+failing past its error budget is a sensor fault (the firmware holds A_v). A chip
+reset by a brown-out answers without an error but sits in stop mode reading 0 counts
+(every toe "in contact"): so about once a second, one chip a tick, its ECR is read
+back; if it is not what configure wrote, the chip is configured again and its legs
+are UNKNOWN for that tick. smbus2 is imported inside functions so the simulator runs
+on any machine.
 """
 from __future__ import annotations
 
@@ -33,6 +37,7 @@ SOFT_RESET_KEY = 0x63
 AFE_CONFIG2_RESET = 0x24     # what 0x5D reads after a reset: the presence check
 ECR_BASELINE_TRACKING_OFF = 0b01 << 6   # CL bits
 N_ELECTRODES = 12
+MODE_CHECK_PERIOD_S = 1.0    # each chip's ECR is read back about this often
 I2C_ERRNOS = (errno.EREMOTEIO, errno.EIO, errno.ENXIO, errno.ETIMEDOUT)   # 121, 5, 6, 110
 
 # Filter values from the NXP quick-start (and the Adafruit/Linux drivers): they shape
@@ -93,6 +98,7 @@ class _Chip:
     faulted: bool = False
     errors: int = 0
     unknown_ticks: int = 0
+    ecr: int = 0                       # what configure wrote to ECR (run mode)
     counts: dict = field(default_factory=dict)
 
 
@@ -113,7 +119,9 @@ class Mpr121Contacts:
                 self.chips.append(_Chip(c.name, c.address, legs, min(es), max(es)))
         self.bus = None
         self.n_legs = len(board.legs)
-        self.counters = {"i2c_errors": 0, "i2c_retries": 0, "unknown_readings": 0}
+        self.counters = {"i2c_errors": 0, "i2c_retries": 0, "unknown_readings": 0, "resets_found": 0}
+        self._checks = 0                   # run-mode checks done: the next chip is chips[checks % n]
+        self._next_check_s: float | None = None
 
     # ---------------------------------------------------------- lifecycle
     def configure(self) -> None:
@@ -152,7 +160,8 @@ class Mpr121Contacts:
             self._io(bus.write_byte_data, a, REG_AFE_CONFIG2, st.afe2())
             self._io(bus.write_byte_data, a, REG_AUTOCONFIG0, 0x00)   # fixed CDC/CDT: counts comparable over runs
             # last: enable electrodes 0..last (ELE_EN counts from 0), baseline tracking off
-            self._io(bus.write_byte_data, a, REG_ECR, ECR_BASELINE_TRACKING_OFF | (chip.last + 1))
+            chip.ecr = ECR_BASELINE_TRACKING_OFF | (chip.last + 1)
+            self._io(bus.write_byte_data, a, REG_ECR, chip.ecr)
         except OSError as e:
             raise HalConfigError(f"{self._where(chip)}: configuration failed ({e}): check its wiring") from None
 
@@ -180,7 +189,10 @@ class Mpr121Contacts:
         counts: list[int | None] = [None] * self.n_legs
         now = self.clock.now_s()
         fault = None
+        checked = self._due_for_check(now)
         for chip in self.chips:
+            if chip is checked and not chip.faulted and not self._still_running(chip):
+                continue                  # reset behind our back: reconfigured, UNKNOWN this tick
             data = self._read_chip(chip)
             if data is None:
                 self._failed(chip, now)
@@ -201,6 +213,38 @@ class Mpr121Contacts:
                 chip.counts[e] = c
                 states[k] = contact_state(c, th)
         return ContactReading(states, counts, fault)
+
+    def _due_for_check(self, now: float) -> _Chip | None:
+        """The chip whose run mode is checked this tick, if any: one a tick, each about
+        once every MODE_CHECK_PERIOD_S."""
+        if not self.chips:
+            return None
+        every = MODE_CHECK_PERIOD_S / len(self.chips)
+        if self._next_check_s is None:
+            self._next_check_s = now + every
+        if now < self._next_check_s:
+            return None
+        self._next_check_s = max(self._next_check_s + every, now)
+        chip = self.chips[self._checks % len(self.chips)]
+        self._checks += 1
+        return chip
+
+    def _still_running(self, chip: _Chip) -> bool:
+        try:
+            ecr = self._io(self.bus.read_byte_data, chip.address, REG_ECR)
+        except OSError:
+            return True                   # the block read that follows meets the error and counts it
+        if ecr == chip.ecr:
+            return True
+        self.counters["resets_found"] += 1
+        self.emit("sensor_reset", chip=chip.name,
+                  message=f"{self._where(chip)}: ECR reads 0x{ecr:02X}, not 0x{chip.ecr:02X} (reset by a "
+                          "brown-out?): configured again, its legs unknown for this tick")
+        try:
+            self._configure_chip(chip)
+        except HalConfigError as e:
+            self.emit("sensor_fault", chip=chip.name, message=str(e))
+        return False
 
     def _read_chip(self, chip: _Chip):
         n = 2 * (chip.last - chip.first + 1)

@@ -26,15 +26,17 @@ def test_transactions_of_the_12_legged_board_by_hand(board12):
     assert (xl.bytes_out, xl.bytes_in, xl.every_ticks) == (26, 12 * 14, 100)       # 14 + 12; 11 + 3 each
     i2c = t["MPR121 a (0x5A) block read, 24 bytes"]
     assert i2c.time_ms == pytest.approx((30 + 9 * 24) / 100e3 * 1e3)               # 246 bits at 100 kHz
+    ecr = t["MPR121 a ECR read-back (reset check)"]
+    assert (ecr.time_ms, ecr.every_ticks) == (pytest.approx((30 + 9) / 100e3 * 1e3), 100)   # 39 bits, once a second
 
 
 def test_worst_tick_and_highest_rate_by_hand(board12):
     worst = worst_tick_ms(board12)
     assert worst["dxl"] == pytest.approx(0.44 + 0.74 + 1.94 + 1.0)   # the XL health tick
-    assert worst["i2c"] == pytest.approx(2.46)
-    assert max_rate_hz(board12) == pytest.approx(0.75 * 1000 / 6.58)
+    assert worst["i2c"] == pytest.approx(2.46 + 0.39)                # the tick that also checks ECR
+    assert max_rate_hz(board12) == pytest.approx(0.75 * 1000 / 6.97)
     fast = boards.load_board("centipede12", ["sensors.i2c_clock_hz=400000"])
-    assert max_rate_hz(fast) == pytest.approx(0.75 * 1000 / (4.12 + 2.46 / 4))
+    assert max_rate_hz(fast) == pytest.approx(0.75 * 1000 / (4.12 + 2.85 / 4))
 
 
 def test_xl_position_sync_read_counts_when_asked(board12):
@@ -52,13 +54,13 @@ def test_check_rate_refuses_with_the_numbers(board12):
         check_rate(fast)
     msg = str(e.value)
     assert isinstance(e.value, ValueError) and isinstance(e.value, HalConfigError)
-    assert "\n" not in msg and "loop.rate_hz = 200" in msg and "6.58 ms" in msg and "at most 114 Hz" in msg
+    assert "\n" not in msg and "loop.rate_hz = 200" in msg and "6.97 ms" in msg and "at most 108 Hz" in msg
 
 
 def test_budget_table_shows_each_transaction(board12):
     text = budget_table(board12)
-    assert "1.0 sync write, 12 AX-12A goals" in text and "highest loop rate: 114 Hz" in text
-    assert "worst tick: dxl 4.12 ms, i2c 2.46 ms = 6.58 ms" in text
+    assert "1.0 sync write, 12 AX-12A goals" in text and "highest loop rate: 108 Hz" in text
+    assert "worst tick: dxl 4.12 ms, i2c 2.85 ms = 6.97 ms" in text
 
 
 def test_the_backend_puts_on_the_wire_what_the_budget_counts(tmp_path):

@@ -189,6 +189,47 @@ def test_an_unplugged_chip_is_a_sensor_fault_past_its_budget_then_recovers(board
     assert c.read().states[0] == CONTACT
 
 
+def test_a_chip_reset_behind_our_back_is_found_within_a_second_and_reconfigured(board12, chip):
+    # a brown-out resets the chip: no I2C error, stop mode, every filtered count 0
+    # ("all toes in contact"); only ECR, read back once a second, tells
+    clock = ManualClock()
+    c, ev = contacts(board12, clock)
+    c.configure()
+    for e in range(12):
+        chip.set_filtered(e, 220)                      # every toe in the air
+    clock.advance(0.01)
+    assert c.read().states == [NO_CONTACT] * 12
+    chip.reset()
+    assert chip.regs[0x5E] == 0x00
+    seen = []
+    for _ in range(100):                               # one second of ticks at 100 Hz
+        clock.advance(0.01)
+        seen.append(c.read().states)
+    reset_tick = next(k for k, st in enumerate(seen) if st == [UNKNOWN] * 12)
+    assert all(st == [CONTACT] * 12 for st in seen[:reset_tick])   # the reset's false contacts, until found
+    assert reset_tick < 100                                        # found within the second
+    assert len(ev.kinds("sensor_reset")) == 1 and "ECR reads 0x00, not 0x4C" in ev.kinds("sensor_reset")[0]["message"]
+    assert chip.regs[0x5E] == 0x4C                                 # configured again, electrodes enabled last
+    for e in range(12):
+        chip.set_filtered(e, 220)
+    clock.advance(0.01)
+    assert c.read().states == [NO_CONTACT] * 12
+    assert c.health()["counters"]["resets_found"] == 1
+
+
+def test_the_reset_check_costs_one_byte_read_a_second(board12, chip):
+    clock = ManualClock()
+    c, _ = contacts(board12, clock)
+    c.configure()
+    reads = []
+    real = chip.read
+    chip.read = lambda reg: (reads.append(reg), real(reg))[1]
+    for _ in range(350):                               # 3.5 s of ticks: checks 1, 2 and 3 s in
+        clock.advance(0.01)
+        c.read()
+    assert reads.count(0x5E) == 3 and set(reads) == {0x5E}   # nothing else is read byte by byte
+
+
 def test_health_reports_raw_counts_per_electrode(board12, chip):
     c, _ = contacts(board12)
     c.configure()
