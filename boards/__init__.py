@@ -21,6 +21,8 @@ SERVO_POLICIES = ("stop", "log")
 # Joint range of each servo model, in degrees about its centre (position mode).
 SERVO_RANGE_DEG = {"ax12a": 150.0, "xl430": 180.0, "2xl430": 180.0}
 SERVO_PROTOCOL = {"ax12a": 1, "xl430": 2, "2xl430": 2}
+# No-load speed (e-manual): AX-12A 59 rpm at 12 V, XL430-W250 57 rpm at 11.1 V.
+SERVO_SPEED_DEG_S = {"ax12a": 354.0, "xl430": 342.0, "2xl430": 342.0}
 A_V_CAP_DEG = 50.0  # paper: above 50 deg the modules collide
 DEFAULT_THRESHOLD_COUNTS = 50  # paper: a reading below 50 counts is contact
 
