@@ -18,8 +18,9 @@ from tests.emulators import board_file
 from tests.emulators.dynamixel_emulator import DynamixelEmulator, servos_for_board
 from tests.emulators.mpr121_model import MPR121Model, install
 
-# a 20 deg lift: the emulated AX-12A crosses it (40 deg) in 0.11 s, well inside a 1 s gait
-SHORT = ["gait.period_s=1", "gait.lift_angle_deg=20", "loop.rate_hz=50", "loop.ramp_s=0.2", "loop.stop_ramp_s=0.2"]
+# the board's 60 deg lift: the emulated AX-12A crosses 120 deg in 0.34 s of each 0.5 s
+# half cycle, which the tracking monitor expects of a servo at its no-load speed
+SHORT = ["gait.period_s=1", "loop.rate_hz=50", "loop.ramp_s=0.2", "loop.stop_ramp_s=0.2"]
 CALIBRATION = "[offsets_deg]\nbody_yaw_2 = 2.5\nleg_yaw_4 = -4.0\n[thresholds_counts]\nL1 = 60\n"
 # The reply allowance for the emulator (a Python thread on a shared machine); the
 # budget counts it per reply, and 5 ms still lets 50 Hz through (polypod budget).
