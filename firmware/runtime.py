@@ -139,7 +139,7 @@ class Firmware:
             if result.exit_code == EXIT_OK and self._stop_reason:
                 result.stop_reason = self._stop_reason
             self.notifier.stopping()
-            self._shutdown(goals)
+            self._shutdown(goals, self._stop_reason or ("fault" if result.exit_code else "done"))
             result.summary = self._summary(result)
             self.telemetry.write("summary", result.summary)
             self.telemetry.close()
@@ -250,14 +250,13 @@ class Firmware:
             else:
                 self.notifier.watchdog()
 
-    def _shutdown(self, goals: list[float]) -> None:
+    def _shutdown(self, goals: list[float], why: str) -> None:
         """Ramp to neutral if the bus still works, then torque off; never raises."""
         hal = self.hal
         self.final_goals = list(goals)
         try:
             if self.loop is not None:
-                self.log.info("stopping (%s): ramp to the neutral pose over %.1f s",
-                              self._stop_reason or "done", self.board.loop.stop_ramp_s)
+                self.log.info("stopping (%s): ramp to the neutral pose over %.1f s", why, self.board.loop.stop_ramp_s)
                 self._ramp(goals, [0.0] * len(goals), self.board.loop.stop_ramp_s)
                 self.final_goals = [0.0] * len(goals)
         except (HalError, OSError) as e:

@@ -4,6 +4,7 @@ Short runs on purpose (a few simulated seconds; the 8-legged board where it suff
 """
 from __future__ import annotations
 
+import json
 import math
 import sys
 
@@ -340,3 +341,15 @@ def test_bench_and_study_plumbing(b8):
                         for ci in (0, 1) for t in ("flat", "rugose:0.32") for a in (0.0, 30.0) for s in (0, 1)}}
     text = "\n".join(tables(fake))
     assert "d_l_m=0.04" in text and "+0.1000 +- 0.0000" in text    # paired difference: exactly 0.1, no spread
+
+
+def test_run_stops_on_a_jammed_joint_unless_told_to_count_it(capsys):
+    # the default rough terrain jams a body joint against a block face in the first
+    # cycle (seed 0): polypod run stops safely; with --stall count it walks on
+    from tools.cli import main
+    assert main(["run", "--sim", "physics", "--cycles", "1", "--json"]) == 3
+    out = json.loads(capsys.readouterr().out)
+    assert out["summary"]["stop_reason"].startswith("fault: tracking fault: body_yaw_")
+    assert main(["run", "--sim", "physics", "--cycles", "1", "--json", "--stall", "count"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["summary"]["cycles"] == 1 and out["summary"]["stalls"] >= 1

@@ -28,6 +28,9 @@ def register(sub) -> None:
     p.add_argument("--seed", type=int, default=0, help="terrain and sensor-noise seed (simulators)")
     p.add_argument("--telemetry", default=None, metavar="PATH", help="write JSON-lines telemetry here")
     p.add_argument("--realtime", action="store_true", help="pace the simulator to the wall clock")
+    p.add_argument("--stall", choices=("stop", "count"), default="stop",
+                   help="a joint jammed off its path: stop safely (default, always on hardware) or, in a "
+                        "simulator, count it and walk on as the experiments do")
     p.add_argument("--json", action="store_true", help="print one JSON object (cycles, summary) instead of lines")
     p.add_argument("--log-level", default="info", choices=("debug", "info", "warning", "error"))
     p.set_defaults(func=run)
@@ -64,8 +67,10 @@ def run(args) -> int:
     from firmware.telemetry import Telemetry
 
     board = load(args)
-    if args.hardware and (args.terrain or args.terrain_file or args.realtime or args.sim != "kinematic"):
-        raise ValueError("--terrain, --terrain-file, --sim and --realtime are simulator options; drop them with --hardware")
+    if args.hardware and (args.terrain or args.terrain_file or args.realtime or args.sim != "kinematic"
+                          or args.stall != "stop"):
+        raise ValueError("--terrain, --terrain-file, --sim, --realtime and --stall are simulator options; drop them "
+                         "with --hardware (on the robot a jammed joint always stops it: the servos need it)")
     if args.cycles < 0:
         raise ValueError("--cycles must be >= 0 (0 = until stopped)")
     log = setup_logging(args.log_level, cycles_to_stderr=args.json)
@@ -73,7 +78,8 @@ def run(args) -> int:
     hal = build(args, board)
     info = {"backend": "hardware" if args.hardware else args.sim, "terrain": terrain_spec(args),
             "seed": None if args.hardware else args.seed, "argv": sys.argv[1:]}
-    fw = Firmware(board, hal, controller, Telemetry(args.telemetry), _notifier(), log, run_info=info)
+    fw = Firmware(board, hal, controller, Telemetry(args.telemetry), _notifier(), log, run_info=info,
+                  stop_on_tracking=args.stall == "stop")
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda signum, frame: fw.request_stop(signal.Signals(signum).name))
     t_start = time.time()
@@ -85,8 +91,10 @@ def run(args) -> int:
                           "started_unix_s": t_start, "cycles": cycles, "summary": result.summary}))
     else:
         s = result.summary
-        speed = "n/a (hardware)" if s["speed_blc_mean"] is None else f"{s['speed_blc_mean']:.3f} BLC"
+        speed = ("n/a" + (" (hardware)" if args.hardware else "") if s["speed_blc_mean"] is None
+                 else f"{s['speed_blc_mean']:.3f} BLC")
         gamma = "n/a" if s["gamma_mean"] is None else f"{s['gamma_mean']:.3f}"
+        stalls = f", stalls {s['stalls']}" if args.stall == "count" else ""
         print(f"summary: {s['cycles']} cycles, mean speed {speed}, mean gamma {gamma}, "
-              f"overruns {s['overruns']}, stop: {s['stop_reason']}")
+              f"overruns {s['overruns']}{stalls}, stop: {s['stop_reason']}")
     return result.exit_code
