@@ -455,15 +455,19 @@ def zero_cmd(args) -> int:
         for p in ports.values():
             p.close()
     if bad:
-        print("nothing written:")
-        for line in bad:
-            print("  " + line)
-        return 1
+        return _nothing_written(bad)
     path = save_calibration(board, offsets_deg=offsets, step="zeroed")
     for name, off in offsets.items():
         print(f"{name:<14} {off:+8.2f} deg")
     print(f"wrote {path}")
     return 0
+
+
+def _nothing_written(problems: list[str]) -> int:
+    print("nothing written:")
+    for line in problems:
+        print("  " + line)
+    return 1
 
 
 def _retry(fn, attempts: int = 3):
@@ -541,10 +545,7 @@ def contacts_cmd(args) -> int:
         rows.append(f"{leg.name:<4} lifted >= {min(up):>4}  standing <= {max(down):>4}  "
                     f"threshold {thresholds[leg.name]:>4}")
     if bad:
-        print("nothing written:")
-        for line in bad:
-            print("  " + line)
-        return 1
+        return _nothing_written(bad)
     path = save_calibration(board, thresholds=thresholds, step="contacts")
     print("\n".join(rows))
     print(f"wrote {path}")
