@@ -76,7 +76,7 @@ def make_controller(board, spec: str | None = None) -> AmplitudeController:
     """`feedback`, `open`, `open:DEG` or any registered mode; default: the board's mode."""
     spec = spec or board.controller.mode
     name, _, arg = spec.partition(":")
-    _register_extra_modes()
+    import firmware.adaptive  # noqa: F401  (registers model and seek; imported here: it imports this module)
     if name not in CONTROLLERS:
         raise ValueError(f"--controller {spec}: unknown mode; choose one of: "
                          + ", ".join(sorted(CONTROLLERS)) + " (open takes open:DEG)")
@@ -91,12 +91,3 @@ def make_controller(board, spec: str | None = None) -> AmplitudeController:
     if arg:
         raise ValueError(f"--controller {spec}: mode {name} takes no argument")
     return CONTROLLERS[name](board)
-
-
-def _register_extra_modes() -> None:
-    """Modes beyond the paper live in their own module and register on import."""
-    try:
-        import firmware.adaptive  # noqa: F401  (model, seek)
-    except ModuleNotFoundError as e:
-        if e.name != "firmware.adaptive":
-            raise

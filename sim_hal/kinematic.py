@@ -78,6 +78,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, replace
 
+from boards import SERVO_SPEED_DEG_S
 from hal.interfaces import ContactReading, Hal, contact_state
 from sim_hal.clock import VirtualClock
 from sim_hal.counts import ToeCounts
@@ -95,8 +96,8 @@ class KinematicParams:
     mu_toe: float = 0.5             # ASSUMPTION: printed toe on wooden blocks (PLA on wood 0.3-0.6)
     mu_belly: float = 0.3           # ASSUMPTION: PLA belly plate sliding on wood
     # Servos: no-load speeds (ROBOTIS e-manual; /work/shared/hardware.md)
-    ax12a_speed_dps: float = 354.0  # AX-12A: 59 rpm at 12 V
-    xl430_speed_dps: float = 342.0  # XL430-W250 / 2XL430-W250: 57 rpm at 11.1 V
+    ax12a_speed_dps: float = SERVO_SPEED_DEG_S["ax12a"]  # AX-12A: 59 rpm at 12 V
+    xl430_speed_dps: float = SERVO_SPEED_DEG_S["xl430"]  # XL430-W250 / 2XL430-W250: 57 rpm at 11.1 V
     cable_ratio: float = 1.0        # leg pitch per lift-servo angle (board: 1:1 cable drum)
     quantise_reads: bool = True     # present angles in whole servo units, as the bus reports them
     # Legs and body, vertically
