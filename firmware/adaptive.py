@@ -17,8 +17,8 @@ import math
 
 import numpy as np
 
-from firmware.controllers import CONTROLLERS, AmplitudeController
-from firmware.models import ContactModel
+from polypod.firmware.controllers import CONTROLLERS, AmplitudeController
+from polypod.firmware.models import ContactModel
 
 MODEL_MAX_STEP_RAD = math.radians(10.0)   # per update: a fifth of the 0..50 deg range, so a
 #                                           terrain change is followed within a few cycles and

@@ -15,7 +15,7 @@ from __future__ import annotations
 from collections import deque
 from dataclasses import dataclass
 
-from hal.interfaces import CONTACT, UNKNOWN
+from polypod.hal.interfaces import CONTACT, UNKNOWN
 
 MAP_BINS = 48  # contact-map resolution per cycle in telemetry (Fig. 4B / 11B style)
 

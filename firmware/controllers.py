@@ -76,7 +76,7 @@ def make_controller(board, spec: str | None = None) -> AmplitudeController:
     """`feedback`, `open`, `open:DEG` or any registered mode; default: the board's mode."""
     spec = spec or board.controller.mode
     name, _, arg = spec.partition(":")
-    import firmware.adaptive  # noqa: F401  (registers model and seek; imported here: it imports this module)
+    from polypod.firmware import adaptive  # noqa: F401  (registers model and seek; imported here: it imports this module)
     if name not in CONTROLLERS:
         raise ValueError(f"--controller {spec}: unknown mode; choose one of: "
                          + ", ".join(sorted(CONTROLLERS)) + " (open takes open:DEG)")

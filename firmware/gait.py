@@ -16,7 +16,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from boards import ROLES
+from polypod.boards import ROLES
 
 TWO_PI = 2.0 * math.pi
 BODY_YAW, BODY_PITCH, LEG_YAW, LEG_LIFT = range(4)

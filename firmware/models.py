@@ -73,7 +73,7 @@ from pathlib import Path
 
 import numpy as np
 
-from firmware.gait import Gait
+from polypod.firmware.gait import Gait
 
 TWO_PI = 2.0 * math.pi
 SIGMA_M_PER_RG = 0.15          # sigma = 15 R_g cm (paper)
@@ -102,7 +102,7 @@ def stance_phases_rad(duty: float, samples: int) -> np.ndarray:
 
 
 def leg_angle_np(phase_rad, duty: float, amplitude_rad: float) -> np.ndarray:
-    """firmware.gait.leg_angle on arrays of contact phase in [0, 2 pi)."""
+    """polypod.firmware.gait.leg_angle on arrays of contact phase in [0, 2 pi)."""
     ph = np.asarray(phase_rad, dtype=float)
     return np.where(ph < TWO_PI * duty, amplitude_rad * np.cos(ph / (2.0 * duty)),
                     -amplitude_rad * np.cos((ph - TWO_PI * duty) / (2.0 * (1.0 - duty))))
@@ -477,7 +477,7 @@ def _best_ms(fn, repeat: int) -> float:
 
 def bench(board_name: str = "centipede12") -> list[str]:
     """Timings of the models (for `polypod bench`): best of repeated runs, in ms."""
-    import boards
+    from polypod import boards
     board = boards.load_board(board_name)
     t0 = time.perf_counter()
     model = ContactModel(board)

@@ -20,14 +20,14 @@ import time
 from collections import deque
 from dataclasses import dataclass, field
 
-from firmware import __version__
-from firmware.contact import ContactRatio
-from firmware.controllers import AmplitudeController, make_controller
-from firmware.gait import AmplitudeBlend, Gait
-from firmware.loop import FixedRate
-from firmware.safety import TrackingFault, TrackingMonitor
-from firmware.telemetry import Telemetry
-from hal.interfaces import HalConfigError, HalError
+from polypod import __version__
+from polypod.firmware.contact import ContactRatio
+from polypod.firmware.controllers import AmplitudeController, make_controller
+from polypod.firmware.gait import AmplitudeBlend, Gait
+from polypod.firmware.loop import FixedRate
+from polypod.firmware.safety import TrackingFault, TrackingMonitor
+from polypod.firmware.telemetry import Telemetry
+from polypod.hal.interfaces import HalConfigError, HalError
 
 EXIT_OK, EXIT_FAULT = 0, 3
 OVERRUN_WARN_EVERY_S = 5.0  # throttle: at most one overrun warning per this long

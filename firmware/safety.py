@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import math
 
-from boards import SERVO_SPEED_DEG_S
+from polypod.boards import SERVO_SPEED_DEG_S
 
 
 class TrackingFault(Exception):

@@ -5,10 +5,10 @@ The firmware sees one `Hal` object with three parts and a lifecycle (ros2_contro
 `deactivate()` turns torque off.  Angles are joint angles in radians in board joint
 order (`board.joints`); contacts are one state per leg in board leg order (L1..LN,
 R1..RN).  Backends live in `hal.dynamixel`, `hal.mpr121` (real hardware) and
-`sim_hal` (simulators); `hal.factory.build_hal` is the one place that builds one.
+`sim_hal` (simulators); `polypod.backends.build_hal` is the one place that builds one.
 No hardware library is imported here.
 """
-from hal.interfaces import (  # noqa: F401
+from polypod.hal.interfaces import (  # noqa: F401
     CONTACT, NO_CONTACT, UNKNOWN, Clock, ContactReading, Contacts, Hal, HalConfigError, HalError, HalFault,
     Joints, MonotonicClock, contact_state,
 )

@@ -18,9 +18,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from hal.dynamixel import AX_HEALTH_SIZE, HEALTH_PERIOD_S, MODELS, XL_HEALTH_SIZE, XL_POS_HEALTH_SIZE
-from hal.interfaces import HalConfigError
-from hal.mpr121 import MODE_CHECK_PERIOD_S
+from polypod.hal.dynamixel import AX_HEALTH_SIZE, HEALTH_PERIOD_S, MODELS, XL_HEALTH_SIZE, XL_POS_HEALTH_SIZE
+from polypod.hal.interfaces import HalConfigError
+from polypod.hal.mpr121 import MODE_CHECK_PERIOD_S
 
 BUS_SHARE = 0.75
 BITS_PER_UART_BYTE = 10

@@ -23,7 +23,7 @@ import select
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from hal.interfaces import HalConfigError, HalFault
+from polypod.hal.interfaces import HalConfigError, HalFault
 
 # ------------------------------------------------------------------ control tables (e-manual)
 # AX-12A, Protocol 1.0

@@ -7,7 +7,7 @@ compute time per tick, to test overruns).
 """
 from __future__ import annotations
 
-from hal.interfaces import CONTACT, NO_CONTACT, ContactReading, Hal
+from polypod.hal.interfaces import CONTACT, NO_CONTACT, ContactReading, Hal
 
 
 class ManualClock:

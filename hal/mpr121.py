@@ -21,7 +21,7 @@ from __future__ import annotations
 import errno
 from dataclasses import dataclass, field
 
-from hal.interfaces import UNKNOWN, ContactReading, HalConfigError, contact_state
+from polypod.hal.interfaces import UNKNOWN, ContactReading, HalConfigError, contact_state
 
 # ------------------------------------------------------------------ registers (NXP datasheet, AN3944)
 REG_FILTERED_DATA = 0x04     # 2 bytes per electrode, 10-bit little endian

@@ -1,9 +1,9 @@
 """The hardware HAL: the board's Dynamixel buses and MPR121 toe sensors behind one `Hal`."""
 from __future__ import annotations
 
-from hal.dynamixel import DynamixelJoints
-from hal.interfaces import Hal, MonotonicClock
-from hal.mpr121 import Mpr121Contacts, Mpr121Settings
+from polypod.hal.dynamixel import DynamixelJoints
+from polypod.hal.interfaces import Hal, MonotonicClock
+from polypod.hal.mpr121 import Mpr121Contacts, Mpr121Settings
 
 
 class HardwareHal(Hal):

@@ -78,11 +78,11 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, replace
 
-from boards import SERVO_SPEED_DEG_S
-from hal.interfaces import ContactReading, Hal, contact_state
-from sim_hal.clock import VirtualClock
-from sim_hal.counts import ToeCounts
-from sim_hal.terrain import Terrain, make_terrain
+from polypod.boards import SERVO_SPEED_DEG_S
+from polypod.hal.interfaces import ContactReading, Hal, contact_state
+from polypod.sim.clock import VirtualClock
+from polypod.sim.counts import ToeCounts
+from polypod.sim.terrain import Terrain, make_terrain
 
 # e-manual resolutions: AX-12A 1024 units over 300 deg, XL430 4096 over 360 deg
 RESOLUTION_DEG = {"ax12a": 300.0 / 1024.0, "xl430": 360.0 / 4096.0, "2xl430": 360.0 / 4096.0}

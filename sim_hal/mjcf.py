@@ -33,7 +33,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from sim_hal.physics_params import PhysicsParams
+from polypod.sim.physics_params import PhysicsParams
 
 G = 9.81
 STANCE_ANGLE_RAD = math.radians(35.0)

@@ -18,12 +18,12 @@ from dataclasses import replace
 
 import numpy as np
 
-from hal.interfaces import ContactReading, Hal, HalConfigError, contact_state
-from sim_hal.clock import VirtualClock
-from sim_hal.counts import ToeCounts
-from sim_hal.mjcf import block_window, build_mjcf, derive
-from sim_hal.physics_params import DEFAULT, PhysicsParams
-from sim_hal.terrain import Terrain, make_terrain
+from polypod.hal.interfaces import ContactReading, Hal, HalConfigError, contact_state
+from polypod.sim.clock import VirtualClock
+from polypod.sim.counts import ToeCounts
+from polypod.sim.mjcf import block_window, build_mjcf, derive
+from polypod.sim.physics_params import DEFAULT, PhysicsParams
+from polypod.sim.terrain import Terrain, make_terrain
 
 INSTALL_HINT = "the physics simulator needs MuJoCo: pip install 'polypod[physics]'"
 

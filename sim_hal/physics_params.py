@@ -20,7 +20,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from boards import SERVO_SPEED_DEG_S
+from polypod.boards import SERVO_SPEED_DEG_S
 
 
 

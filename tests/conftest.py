@@ -1,29 +1,26 @@
+"""The tests run the installed `polypod` (plain or editable install), never the folders
+of the checkout by path: what they test is what a user gets."""
 import os
-import sys
-from pathlib import Path
 
 import pytest
-
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))  # the tests run the checkout, installed or not
 
 
 @pytest.fixture
 def board12():
-    import boards
+    from polypod import boards
     return boards.load_board("centipede12")
 
 
 @pytest.fixture
 def board8():
-    import boards
+    from polypod import boards
     return boards.load_board("centipede8")
 
 
 @pytest.fixture
 def write_board(tmp_path):
     """Write a variant of a shipped board: edit(text) -> text; returns the new path."""
-    import boards
+    from polypod import boards
 
     def make(edit, name="centipede12", filename="variant.toml"):
         text = (boards.BOARDS_DIR / f"{name}.toml").read_text()
@@ -35,6 +32,6 @@ def write_board(tmp_path):
 
 @pytest.fixture
 def cli_env():
-    env = dict(os.environ)
-    env["PYTHONPATH"] = str(ROOT) + os.pathsep + env.get("PYTHONPATH", "")
-    return env
+    """The environment for a `polypod` child process: the test's own, so the child runs
+    the same installed package."""
+    return dict(os.environ)

@@ -5,9 +5,9 @@ import math
 
 import pytest
 
-import boards
-from firmware.adaptive import MODEL_MAX_STEP_RAD, ModelController, SeekController
-from firmware.controllers import CONTROLLERS, make_controller
+from polypod import boards
+from polypod.firmware.adaptive import MODEL_MAX_STEP_RAD, ModelController, SeekController
+from polypod.firmware.controllers import CONTROLLERS, make_controller
 
 DEG = math.pi / 180
 

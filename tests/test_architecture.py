@@ -6,7 +6,8 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 HARDWARE = ("dynamixel_sdk", "serial", "smbus2", "mujoco", "matplotlib")
-BACKENDS = ("hal.dynamixel", "hal.mpr121", "hal.robot", "hal.factory", "sim_hal")
+BACKENDS = ("polypod.hal.dynamixel", "polypod.hal.mpr121", "polypod.hal.robot", "polypod.backends", "polypod.sim")
+LAB_AND_CLI = ("polypod.cli", "polypod.lab", "polypod.emulators", "tests")
 
 
 def imports(path: Path, module_level_only: bool = False):
@@ -29,19 +30,19 @@ def starts(name, prefixes):
 
 @pytest.mark.parametrize("path", files("firmware"), ids=lambda p: p.name)
 def test_firmware_imports_no_backend(path):
-    bad = [m for m in imports(path) if starts(m, BACKENDS + ("tools",))]
+    bad = [m for m in imports(path) if starts(m, BACKENDS + LAB_AND_CLI)]
     assert not bad, f"{path.name} imports {bad}"
 
 
 @pytest.mark.parametrize("path", files("hal") + files("sim_hal"), ids=lambda p: p.name)
 def test_backends_import_no_firmware_or_tools(path):
-    bad = [m for m in imports(path) if starts(m, ("firmware", "tools"))]
+    bad = [m for m in imports(path) if starts(m, ("polypod.firmware",) + LAB_AND_CLI)]
     assert not bad, f"{path.name} imports {bad}"
 
 
 @pytest.mark.parametrize("path", files("boards"), ids=lambda p: p.name)
 def test_boards_import_nothing_of_ours(path):
-    bad = [m for m in imports(path) if starts(m, ("firmware", "tools", "hal", "sim_hal"))]
+    bad = [m for m in imports(path) if starts(m, ("polypod.firmware", "polypod.hal", "polypod.sim") + LAB_AND_CLI)]
     assert not bad
 
 

@@ -6,8 +6,8 @@ import sys
 
 import pytest
 
-import boards
-from boards import BoardError, load_board
+from polypod import boards
+from polypod.boards import BoardError, load_board
 
 
 def test_shipped_boards_follow_the_paper():
@@ -123,11 +123,11 @@ def test_bad_calibration_entries(write_board, tmp_path, cal, key, hint):
 
 
 def test_cli_reports_bad_board_in_one_line(cli_env):
-    r = subprocess.run([sys.executable, "-m", "tools.cli", "run", "--set", "gait.duty_factor=0.25"],
+    r = subprocess.run([sys.executable, "-m", "polypod", "run", "--set", "gait.duty_factor=0.25"],
                        capture_output=True, text=True, env=cli_env)
     assert r.returncode == 2
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and "gait.duty_factor" in lines[0] and "Traceback" not in r.stderr
-    r = subprocess.run([sys.executable, "-m", "tools.cli", "gait", "--board", "nosuch"],
+    r = subprocess.run([sys.executable, "-m", "polypod", "gait", "--board", "nosuch"],
                        capture_output=True, text=True, env=cli_env)
     assert r.returncode == 2 and "valid boards: centipede12, centipede8" in r.stderr

@@ -1,12 +1,12 @@
 """The bus budget, by hand from the e-manual's packet layouts, and against the wire."""
 import pytest
 
-import boards
-from hal.budget import BusBudgetError, budget_table, check_rate, max_rate_hz, transactions, worst_tick_ms
-from hal.dynamixel import DynamixelJoints
-from hal.interfaces import HalConfigError
-from tests.emulators import ManualClock, emulator_board
-from tests.emulators.dynamixel_emulator import DynamixelEmulator, servos_for_board
+from polypod import boards
+from polypod.hal.budget import BusBudgetError, budget_table, check_rate, max_rate_hz, transactions, worst_tick_ms
+from polypod.hal.dynamixel import DynamixelJoints
+from polypod.hal.interfaces import HalConfigError
+from polypod.emulators import ManualClock, emulator_board
+from polypod.emulators.dynamixel_emulator import DynamixelEmulator, servos_for_board
 
 
 def by_what(board, **kw):

@@ -10,13 +10,13 @@ import sys
 
 import pytest
 
-import boards
-from emulators import board_file
-from emulators.dynamixel_emulator import DynamixelEmulator, ax12a, servos_for_board, two_xl430
-from emulators.mpr121_model import MPR121Model, install
-from tools import calibrate_cmd
-from tools.calibrate_cmd import CalibrationError
-from tools.common import write_atomic
+from polypod import boards
+from polypod.emulators import board_file
+from polypod.emulators.dynamixel_emulator import DynamixelEmulator, ax12a, servos_for_board, two_xl430
+from polypod.emulators.mpr121_model import MPR121Model, install
+from polypod.cli import calibrate as calibrate_cmd
+from polypod.cli.calibrate import CalibrationError
+from polypod.cli.common import write_atomic
 
 AX_TPD, XL_TPD = 1023 / 300, 4095 / 360   # ticks per degree (e-manual), written here independently
 
@@ -196,7 +196,7 @@ def test_setup_refuses_two_servos_with_one_id(tmp_path, b8, capsys):
 
 def test_setup_stopped_half_way_finishes_when_run_again(tmp_path, b8, monkeypatch):
     """Ctrl-C after some servos took the new baud: a second run finds them at both rates."""
-    from hal.dynamixel import AX_BAUD, DxlPort
+    from polypod.hal.dynamixel import AX_BAUD, DxlPort
     servos = _factory(b8)
     real, baud_writes = DxlPort.write, []
 

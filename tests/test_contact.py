@@ -1,8 +1,8 @@
 """Contact ratio on known contact maps (paper, "Contact ratio gamma")."""
 import pytest
 
-from firmware.contact import ContactRatio, StuckDetector
-from hal.interfaces import CONTACT as C, NO_CONTACT as N, UNKNOWN as U
+from polypod.firmware.contact import ContactRatio, StuckDetector
+from polypod.hal.interfaces import CONTACT as C, NO_CONTACT as N, UNKNOWN as U
 
 
 def feed(cr, rows):

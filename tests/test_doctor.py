@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import argparse
 
-import boards
-from emulators import board_file
-from emulators.dynamixel_emulator import DynamixelEmulator, servos_for_board
-from emulators.mpr121_model import MPR121Model, install
-from tools import doctor_cmd
+from polypod import boards
+from polypod.emulators import board_file
+from polypod.emulators.dynamixel_emulator import DynamixelEmulator, servos_for_board
+from polypod.emulators.mpr121_model import MPR121Model, install
+from polypod.cli import doctor as doctor_cmd
 
 
 def doctor(argv: list[str]) -> int:
@@ -149,7 +149,7 @@ def test_a_broken_calibration_file_does_not_stop_the_other_checks(tmp_path, monk
 
 
 def test_the_port_held_by_the_service(tmp_path, monkeypatch, capsys):
-    from hal.dynamixel import open_port
+    from polypod.hal.dynamixel import open_port
     b8 = boards.load_board("centipede8")
     with DynamixelEmulator(servos_for_board(b8)) as emu:
         robot = Robot(tmp_path, monkeypatch, emu)

@@ -11,11 +11,11 @@ import os
 
 import pytest
 
-import boards
-from hal.dynamixel import MODELS, DynamixelJoints, joint_to_ticks, open_port, ticks_to_joint
-from hal.interfaces import HalConfigError, HalFault
-from tests.emulators import EMULATOR_LATENCY_MS, Events, ManualClock, emulator_board
-from tests.emulators.dynamixel_emulator import DynamixelEmulator, ax12a, servos_for_board, two_xl430, xl430
+from polypod import boards
+from polypod.hal.dynamixel import MODELS, DynamixelJoints, joint_to_ticks, open_port, ticks_to_joint
+from polypod.hal.interfaces import HalConfigError, HalFault
+from polypod.emulators import EMULATOR_LATENCY_MS, Events, ManualClock, emulator_board
+from polypod.emulators.dynamixel_emulator import DynamixelEmulator, ax12a, servos_for_board, two_xl430, xl430
 
 # offsets chosen so that no limit falls on a half tick
 CALIBRATION = """

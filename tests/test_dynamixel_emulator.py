@@ -12,7 +12,7 @@ import tty
 
 import pytest
 
-from tests.emulators.dynamixel_emulator import (
+from polypod.emulators.dynamixel_emulator import (
     DynamixelEmulator, ax12a, checksum1, crc16, packet1, packet2, parse, stuff, two_xl430, unstuff, xl430,
 )
 

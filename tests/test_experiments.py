@@ -5,7 +5,7 @@ import math
 
 import pytest
 
-from tools.cli import main
+from polypod.cli import main
 
 KEYS = {"legs", "terrain", "controller", "trials", "speed_blc_mean", "speed_blc_std", "gamma_mean"}
 SWEPT = {"av-sweep": "a_v_deg", "kp-sweep": "k_p_deg", "update-rate": "update_every_cycles",

@@ -3,7 +3,7 @@ import math
 
 import pytest
 
-from firmware.gait import AmplitudeBlend, Gait, leg_angle
+from polypod.firmware.gait import AmplitudeBlend, Gait, leg_angle
 
 D30 = math.radians(30)
 
@@ -104,7 +104,7 @@ def test_lift_sides_follow_swinging_leg(board12):
 
 
 def test_vertical_phase_enters_inside_cosine(write_board):
-    import boards
+    from polypod import boards
     path = write_board(lambda s: s.replace("vertical_phase_deg = 0.0", "vertical_phase_deg = 90.0"))
     g = Gait(boards.load_board(str(path)))
     q, _ = g.targets(0.0, math.radians(20))

@@ -8,15 +8,15 @@ import math
 
 import pytest
 
-import boards
-from firmware.controllers import make_controller
-from firmware.gait import Gait
-from firmware.runtime import Firmware
-from firmware.telemetry import Telemetry
-from hal.robot import HardwareHal
-from tests.emulators import board_file
-from tests.emulators.dynamixel_emulator import DynamixelEmulator, servos_for_board
-from tests.emulators.mpr121_model import MPR121Model, install
+from polypod import boards
+from polypod.firmware.controllers import make_controller
+from polypod.firmware.gait import Gait
+from polypod.firmware.runtime import Firmware
+from polypod.firmware.telemetry import Telemetry
+from polypod.hal.robot import HardwareHal
+from polypod.emulators import board_file
+from polypod.emulators.dynamixel_emulator import DynamixelEmulator, servos_for_board
+from polypod.emulators.mpr121_model import MPR121Model, install
 
 # the board's 60 deg lift: the emulated AX-12A crosses 120 deg in 0.34 s of each 0.5 s
 # half cycle, which the tracking monitor expects of a servo at its no-load speed
@@ -84,7 +84,7 @@ def walking_writes(emu, board, a_v_rad):
 
 
 def test_polypod_run_hardware_walks_the_gait_on_the_emulator(robot, tmp_path, capsys):
-    from tools.cli import main
+    from polypod.cli import main
     emu, chip, path = robot
     tele = tmp_path / "run.jsonl"
     argv = ["run", "--hardware", "--board", str(path), "--cycles", "3", "--controller", "open:20",
@@ -149,7 +149,7 @@ def test_an_unplugged_mpr121_holds_a_v_and_the_loop_goes_on(robot):
 
 
 def test_polypod_run_refuses_a_rate_the_buses_cannot_carry(robot, capsys):
-    from tools.cli import main
+    from polypod.cli import main
     emu, chip, path = robot
     assert main(["run", "--hardware", "--board", str(path), "--set", "loop.rate_hz=400", "--cycles", "1"]) == 2
     err = capsys.readouterr().err.strip()
@@ -158,7 +158,7 @@ def test_polypod_run_refuses_a_rate_the_buses_cannot_carry(robot, capsys):
 
 
 def test_polypod_run_hardware_with_a_missing_serial_device_says_which_and_the_fix(tmp_path, monkeypatch, capsys):
-    from tools.cli import main
+    from polypod.cli import main
     install(monkeypatch, {0x5A: MPR121Model(0x5A)})
     path = board_file(tmp_path, str(tmp_path / "ttyUSB3"))
     code = main(["run", "--hardware", "--board", str(path), "--cycles", "1"])

@@ -3,7 +3,7 @@ import random
 
 import pytest
 
-from firmware.loop import FixedRate, percentile
+from polypod.firmware.loop import FixedRate, percentile
 
 
 class JitterClock:

@@ -12,10 +12,10 @@ import math
 import numpy as np
 import pytest
 
-import boards
-from firmware import models
-from firmware.gait import leg_angle
-from tools import model_cmd
+from polypod import boards
+from polypod.firmware import models
+from polypod.firmware.gait import leg_angle
+from polypod.cli import model as model_cmd
 
 
 @pytest.fixture(scope="module")

@@ -3,11 +3,11 @@ import errno
 
 import pytest
 
-import boards
-from hal.interfaces import CONTACT, NO_CONTACT, UNKNOWN, HalConfigError
-from hal.mpr121 import Mpr121Contacts
-from tests.emulators import Events, ManualClock
-from tests.emulators.mpr121_model import FakeSMBus, MPR121Model, install
+from polypod import boards
+from polypod.hal.interfaces import CONTACT, NO_CONTACT, UNKNOWN, HalConfigError
+from polypod.hal.mpr121 import Mpr121Contacts
+from polypod.emulators import Events, ManualClock
+from polypod.emulators.mpr121_model import FakeSMBus, MPR121Model, install
 
 
 @pytest.fixture

@@ -11,17 +11,17 @@ import sys
 import numpy as np
 import pytest
 
-from boards import load_board
-from hal.interfaces import CONTACT, NO_CONTACT, HalConfigError, contact_state
-from sim_hal.terrain import Section, Terrain, make_terrain
+from polypod.boards import load_board
+from polypod.hal.interfaces import CONTACT, NO_CONTACT, HalConfigError, contact_state
+from polypod.sim.terrain import Section, Terrain, make_terrain
 
 import mujoco  # noqa: E402  the physics extra is part of the test dependencies
 
-from sim_hal.mjcf import build_mjcf, derive  # noqa: E402
-from sim_hal.physics import PhysicsSim  # noqa: E402
-from sim_hal.physics_params import DEFAULT  # noqa: E402
-from tools.sim_study_cmd import bench, register, tables  # noqa: E402
-from tools.trials import Trial, run_trial  # noqa: E402
+from polypod.sim.mjcf import build_mjcf, derive  # noqa: E402
+from polypod.sim.physics import PhysicsSim  # noqa: E402
+from polypod.sim.physics_params import DEFAULT  # noqa: E402
+from polypod.lab.sim_study import bench, register, tables  # noqa: E402
+from polypod.lab.trials import Trial, run_trial  # noqa: E402
 
 LIFT = math.radians(60.0)
 
@@ -297,7 +297,7 @@ def test_blocks_follow_the_robot(b8):
 def test_same_seed_same_run_and_seed_matters(b8):
     def run(seed):
         sim = PhysicsSim(b8, "rugose:0.32", seed=seed)
-        from firmware.gait import Gait
+        from polypod.firmware.gait import Gait
         gait = Gait(b8)
         for k in range(100):
             out, _ = gait.targets(k * 0.01, math.radians(20))
@@ -311,7 +311,7 @@ def test_same_seed_same_run_and_seed_matters(b8):
 
 
 def test_factory_builds_physics_backend(b8):
-    from hal.factory import build_hal
+    from polypod.backends import build_hal
     hal = build_hal(b8, "physics", terrain="flat", seed=1)
     assert isinstance(hal, PhysicsSim) and hal.clock.now_s() == 0.0
     assert len(hal.joints.read()) == len(b8.joints)
@@ -346,7 +346,7 @@ def test_bench_and_study_plumbing(b8):
 def test_run_stops_on_a_jammed_joint_unless_told_to_count_it(capsys):
     # the default rough terrain jams a body joint against a block face in the first
     # cycle (seed 0): polypod run stops safely; with --stall count it walks on
-    from tools.cli import main
+    from polypod.cli import main
     assert main(["run", "--sim", "physics", "--cycles", "1", "--json"]) == 3
     out = json.loads(capsys.readouterr().out)
     assert out["summary"]["stop_reason"].startswith("fault: tracking fault: body_yaw_")

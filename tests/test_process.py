@@ -6,7 +6,7 @@ import subprocess
 import sys
 import time
 
-from firmware.telemetry import read_telemetry
+from polypod.firmware.telemetry import read_telemetry
 
 FAST = ["--terrain", "flat", "--realtime", "--cycles", "0", "--set", "gait.period_s=0.5",
         "--set", "loop.ramp_s=0.2", "--set", "loop.stop_ramp_s=0.3"]
@@ -14,7 +14,7 @@ FAST = ["--terrain", "flat", "--realtime", "--cycles", "0", "--set", "gait.perio
 
 def start(tmp_path, env):
     tel = tmp_path / "run.jsonl"
-    proc = subprocess.Popen([sys.executable, "-m", "tools.cli", "run", *FAST, "--telemetry", str(tel)],
+    proc = subprocess.Popen([sys.executable, "-m", "polypod", "run", *FAST, "--telemetry", str(tel)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
     return proc, tel
 

@@ -4,12 +4,12 @@ import math
 
 import pytest
 
-from firmware.controllers import Feedback, OpenLoop, make_controller
-from firmware.gait import Gait
-from firmware.runtime import EXIT_FAULT, Firmware
-from firmware.telemetry import Telemetry, read_telemetry
-from hal.interfaces import CONTACT, NO_CONTACT, UNKNOWN, HalFault
-from hal.loopback import LoopbackHal
+from polypod.firmware.controllers import Feedback, OpenLoop, make_controller
+from polypod.firmware.gait import Gait
+from polypod.firmware.runtime import EXIT_FAULT, Firmware
+from polypod.firmware.telemetry import Telemetry, read_telemetry
+from polypod.hal.interfaces import CONTACT, NO_CONTACT, UNKNOWN, HalFault
+from polypod.hal.loopback import LoopbackHal
 
 
 def ideal(board, drop=()):
@@ -178,8 +178,8 @@ def test_overrun_skips_periods_and_gait_time_follows_deadlines(board12):
 
 
 def test_a_run_until_stopped_keeps_flat_memory_and_full_summary():
-    import boards
-    from firmware.runtime import KEEP_LAST_CYCLES
+    from polypod import boards
+    from polypod.firmware.runtime import KEEP_LAST_CYCLES
     board = boards.load_board("centipede8", ["gait.period_s=0.5", "loop.ramp_s=0.1", "loop.stop_ramp_s=0.1"])
     hal = LoopbackHal(board, pattern=ideal(board, drop=(0,)))   # L1's toe never reads contact
     fw = Firmware(board, hal, make_controller(board, "open:10"), log=quiet())

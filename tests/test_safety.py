@@ -4,8 +4,8 @@ import math
 
 import pytest
 
-import boards
-from firmware.safety import TrackingFault, TrackingMonitor
+from polypod import boards
+from polypod.firmware.safety import TrackingFault, TrackingMonitor
 
 LIFT = 4 * 0 + 3          # leg_lift_1: an AX-12A, 354 deg/s
 DT = 0.01

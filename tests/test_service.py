@@ -14,11 +14,11 @@ from pathlib import Path
 
 import pytest
 
-import boards
-from tools import service_cmd
-from tools.sdnotify import Notifier
+from polypod import boards
+from polypod.cli import service as service_cmd
+from polypod.cli.sdnotify import Notifier
 
-DEPLOY = Path(service_cmd.__file__).resolve().parent / "deploy"
+DEPLOY = service_cmd.DEPLOY
 
 
 # ---------------------------------------------------------------- helpers
@@ -55,7 +55,7 @@ class FakeClock:
 
 
 def run_cli(module, argv: list[str]) -> int:
-    """Parse argv with only `module` registered, as tools.cli does, and run the handler."""
+    """Parse argv with only `module` registered, as polypod.cli does, and run the handler."""
     parser = argparse.ArgumentParser(prog="polypod")
     module.register(parser.add_subparsers(dest="command"))
     args = parser.parse_args(argv)
@@ -148,8 +148,8 @@ def test_a_vanished_socket_never_raises(tmp_path):
 
 
 def _firmware_run(board, notifier, late: bool) -> list[str]:
-    from firmware.runtime import Firmware
-    from hal.loopback import LoopbackHal, ManualClock
+    from polypod.firmware.runtime import Firmware
+    from polypod.hal.loopback import LoopbackHal, ManualClock
 
     class LateClock(ManualClock):
         """Every sleep wakes 1.5 periods after its deadline: the loop misses every deadline."""
@@ -190,7 +190,7 @@ def test_the_service_process_notifies_and_stops_on_sigint(tmp_path, cli_env):
     sock.settimeout(60)
     env = dict(cli_env, NOTIFY_SOCKET=str(path), WATCHDOG_USEC="200000")
     env.pop("WATCHDOG_PID", None)
-    proc = subprocess.Popen([sys.executable, "-m", "tools.cli", "run", "--board", "centipede8", "--terrain", "flat",
+    proc = subprocess.Popen([sys.executable, "-m", "polypod", "run", "--board", "centipede8", "--terrain", "flat",
                              "--cycles", "0"], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
                             cwd=Path(__file__).resolve().parents[1])
     try:

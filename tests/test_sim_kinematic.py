@@ -7,10 +7,10 @@ import math
 
 import pytest
 
-from boards import load_board
-from firmware.gait import Gait
-from hal.interfaces import CONTACT, NO_CONTACT
-from sim_hal.kinematic import KinematicParams, KinematicSim, balance_velocity
+from polypod.boards import load_board
+from polypod.firmware.gait import Gait
+from polypod.hal.interfaces import CONTACT, NO_CONTACT
+from polypod.sim.kinematic import KinematicParams, KinematicSim, balance_velocity
 
 BOARD = load_board("centipede12")
 W_N = (0.30 + 2 * 0.02) * 9.81          # module + two legs, board masses: 3.3354 N
@@ -48,7 +48,7 @@ def test_starts_neutral_with_head_at_origin_heading_x():
 
 
 def test_the_factory_builds_it_with_terrain_seed_and_pacing():
-    from hal.factory import build_hal
+    from polypod.backends import build_hal
     sim = build_hal(BOARD, "kinematic", terrain="rugose:0.32", seed=3, realtime=True)
     assert isinstance(sim, KinematicSim) and sim.clock.realtime
     assert sim.terrain.rugosity_at(0.0) == 0.32 and sim.terrain.seed == 3

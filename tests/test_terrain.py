@@ -4,7 +4,7 @@ import math
 import numpy as np
 import pytest
 
-from sim_hal.terrain import BLOCK_M, TerrainError, make_terrain, parse_terrain
+from polypod.sim.terrain import BLOCK_M, TerrainError, make_terrain, parse_terrain
 
 
 def block_field(terrain, nx=400, ny=20):

@@ -7,7 +7,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-import boards
+from polypod import boards
 
 
 def add_board_options(p, default: str | None = "centipede12") -> None:

@@ -8,12 +8,12 @@ import importlib
 import os
 import sys
 
-from boards import BoardError
-from hal.interfaces import HalConfigError
+from polypod.boards import BoardError
+from polypod.hal.interfaces import HalConfigError
 
-COMMANDS = ("tools.run_cmd", "tools.gait_cmd", "tools.budget_cmd", "tools.bench_cmd", "tools.experiment_cmd",
-            "tools.plot_cmd", "tools.model_cmd", "tools.service_cmd", "tools.calibrate_cmd", "tools.doctor_cmd",
-            "tools.sim_study_cmd")
+COMMANDS = ("polypod.cli.run", "polypod.cli.gait", "polypod.cli.budget", "polypod.lab.bench", "polypod.lab.experiments",
+            "polypod.cli.plot", "polypod.cli.model", "polypod.cli.service", "polypod.cli.calibrate", "polypod.cli.doctor",
+            "polypod.lab.sim_study")
 EXIT_USAGE = 2
 
 
@@ -46,6 +46,3 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         return 130
 
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -23,9 +23,9 @@ import sys
 
 import numpy as np
 
-import boards
-from firmware import models
-from tools.common import add_board_options
+from polypod import boards
+from polypod.firmware import models
+from polypod.cli.common import add_board_options
 
 EXIT_USAGE = 2
 

@@ -46,19 +46,19 @@ class Outcome:
 
 def sim_params_class(sim: str):
     if sim == "kinematic":
-        from sim_hal.kinematic import KinematicParams
+        from polypod.sim.kinematic import KinematicParams
         return KinematicParams
-    from sim_hal.physics_params import PhysicsParams
+    from polypod.sim.physics_params import PhysicsParams
     return PhysicsParams
 
 
 def run_trial(t: Trial) -> Outcome:
-    import boards
-    from firmware.controllers import make_controller
-    from firmware.gait import Gait
-    from firmware.runtime import Firmware
-    from hal.factory import build_hal
-    from sim_hal.terrain import make_terrain
+    from polypod import boards
+    from polypod.firmware.controllers import make_controller
+    from polypod.firmware.gait import Gait
+    from polypod.firmware.runtime import Firmware
+    from polypod.backends import build_hal
+    from polypod.sim.terrain import make_terrain
 
     board = boards.load_board(t.board, t.overrides)
     params = None

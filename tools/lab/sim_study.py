@@ -8,7 +8,7 @@ gamma, and the paired difference of every value against the default with its
 standard error. Flat ground is deterministic (no seed changes anything), so it runs
 once per condition. Trials run in a process pool over the cores.
 
-A trial is `tools.trials.run_trial`: the firmware walking open loop at the board's
+A trial is `polypod.lab.trials.run_trial`: the firmware walking open loop at the board's
 rate, with a joint jammed against a block counted as a stall rather than stopping the
 run (the tracking monitor would otherwise end many rough-terrain runs and leave holes
 in a paired design). `bench` times the same, firmware included.
@@ -37,7 +37,7 @@ def _factors(board) -> list[tuple[str, str, tuple]]:
 
 
 def _board(name: str, overrides: tuple[str, ...] = ()):
-    from boards import load_board
+    from polypod.boards import load_board
     return load_board(name, overrides=list(overrides))
 
 
@@ -45,8 +45,8 @@ def bench(board_name: str = "centipede12", sim_s: float = 18.0) -> list[str]:
     """Simulated seconds per wall second on one core, the firmware loop included, flat and R_g 0.32."""
     import time
 
-    from sim_hal.physics_params import DEFAULT
-    from tools.trials import Trial, run_trial
+    from polypod.sim.physics_params import DEFAULT
+    from polypod.lab.trials import Trial, run_trial
     board = _board(board_name)
     lines = []
     for terrain in ("flat", ROUGH):
@@ -85,7 +85,7 @@ def _mean_se(xs: list[float]) -> tuple[float, float]:
 def study(board_name: str, seeds: int, cycles: float, a_vs=A_V_DEG, workers: int | None = None,
           progress: bool = True) -> dict:
     """Run every trial; returns {(cond index, terrain, a_v, seed): (speed, gamma)} and the conditions."""
-    from tools.trials import Trial, default_executor, run_all
+    from polypod.lab.trials import Trial, default_executor, run_all
     conds = _conditions(_board(board_name))
     keys, trials = [], []
     for ci, (_f, _v, overrides, changes) in enumerate(conds):

@@ -29,7 +29,7 @@ def _matplotlib():
 def plot_run(args) -> int:
     import numpy as np
 
-    from firmware.telemetry import read_telemetry
+    from polypod.firmware.telemetry import read_telemetry
     header, cycles, _ = read_telemetry(args.telemetry)
     if not header or not cycles:
         raise ValueError(f"{args.telemetry}: no header or no completed cycle; is it a polypod telemetry file?")

@@ -15,8 +15,8 @@ import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
-from tools.calibrate_cmd import ping_known, combos, find, patient, read_calibration
-from tools.common import add_board_options
+from polypod.cli.calibrate import ping_known, combos, find, patient, read_calibration
+from polypod.cli.common import add_board_options
 
 
 @dataclass
@@ -42,7 +42,7 @@ def warn(what: str, fix: str = "") -> Finding:
 def load_for_doctor(args) -> tuple[object | None, list[Finding]]:
     """The board; a broken calibration file is a finding (and the board is checked
     without it), not the end of the checks. No board: (None, [the finding])."""
-    import boards
+    from polypod import boards
     try:
         return boards.load_board(args.board, args.set), []
     except boards.BoardError as e:
@@ -77,7 +77,7 @@ def device_findings(device: str, key: str) -> list[Finding]:
 
 
 def latency_findings(device: str, allowance_ms: float, sysfs_root: str) -> list[Finding]:
-    from hal.dynamixel import latency_timer_ms, latency_timer_path
+    from polypod.hal.dynamixel import latency_timer_ms, latency_timer_path
     lat = latency_timer_ms(device, sysfs_root)
     name = os.path.basename(os.path.realpath(device))
     if lat is None:
@@ -94,7 +94,7 @@ def latency_findings(device: str, allowance_ms: float, sysfs_root: str) -> list[
 
 
 def servo_findings(board, bus, port, board_arg: str) -> list[Finding]:
-    from hal.dynamixel import (AX_ERROR_NAMES, AX_PRESENT_VOLTAGE, MODELS, XL_ERROR_NAMES, XL_HARDWARE_ERROR,
+    from polypod.hal.dynamixel import (AX_ERROR_NAMES, AX_PRESENT_VOLTAGE, MODELS, XL_ERROR_NAMES, XL_HARDWARE_ERROR,
                                XL_PRESENT_VOLTAGE, product)
     joints = [j for j in board.joints if j.bus == bus.name]
     out, missing = [], []
@@ -153,8 +153,8 @@ def servo_findings(board, bus, port, board_arg: str) -> list[Finding]:
 
 
 def bus_findings(board, board_arg: str, sysfs_root: str) -> list[Finding]:
-    from hal.dynamixel import open_port
-    from hal.interfaces import HalConfigError
+    from polypod.hal.dynamixel import open_port
+    from polypod.hal.interfaces import HalConfigError
     out = []
     for bus in board.buses:
         if not any(j.bus == bus.name for j in board.joints):
@@ -179,8 +179,8 @@ def bus_findings(board, board_arg: str, sysfs_root: str) -> list[Finding]:
 
 # ---------------------------------------------------------------- I2C
 def i2c_findings(board) -> list[Finding]:
-    from hal.interfaces import HalConfigError
-    from hal.mpr121 import (AFE_CONFIG2_RESET, REG_AFE_CONFIG2, REG_SOFT_RESET, SOFT_RESET_KEY, bus_path,
+    from polypod.hal.interfaces import HalConfigError
+    from polypod.hal.mpr121 import (AFE_CONFIG2_RESET, REG_AFE_CONFIG2, REG_SOFT_RESET, SOFT_RESET_KEY, bus_path,
                             open_bus)
     path = bus_path(board.sensors.i2c_bus)
     if not os.path.exists(path):
@@ -219,7 +219,7 @@ def i2c_findings(board) -> list[Finding]:
 
 # ---------------------------------------------------------------- calibration, budget
 def calibration_findings(board, board_arg: str) -> list[Finding]:
-    import boards
+    from polypod import boards
     expected = boards.calibration_path_for(Path(board.path))
     if not board.calibration_path:
         return [fail(f"no calibration file ({expected})", f"polypod calibrate zero --board {board_arg}, "
@@ -246,7 +246,7 @@ def calibration_findings(board, board_arg: str) -> list[Finding]:
 
 
 def budget_findings(board) -> list[Finding]:
-    from hal.budget import BusBudgetError, check_rate, max_rate_hz
+    from polypod.hal.budget import BusBudgetError, check_rate, max_rate_hz
     try:
         check_rate(board)
     except BusBudgetError as e:

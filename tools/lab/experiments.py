@@ -13,7 +13,7 @@ import json
 import math
 from dataclasses import dataclass, field
 
-from tools.trials import Trial, default_executor, mean_std, paired_difference, run_all
+from polypod.lab.trials import Trial, default_executor, mean_std, paired_difference, run_all
 
 BOARDS = {8: "centipede8", 12: "centipede12"}
 SWEPT_KEYS = ("a_v_deg", "k_p_deg", "update_every_cycles", "frequency_hz", "vertical_phase_deg", "r_g")
@@ -186,10 +186,10 @@ def measured_slip(board, seed: int = 1, cycles: int = 4):
     """The slip-angle distribution and v_open measured on the kinematic simulator's
     flat ground at A_v = 0, as the paper measured its robot's by motion capture: the
     toes' ground-truth positions while touching, after one cycle to reach steady state."""
-    from firmware.controllers import make_controller
-    from firmware.models import slip_angles_from_trajectories, slip_distribution
-    from firmware.runtime import Firmware
-    from sim_hal.kinematic import KinematicSim
+    from polypod.firmware.controllers import make_controller
+    from polypod.firmware.models import slip_angles_from_trajectories, slip_distribution
+    from polypod.firmware.runtime import Firmware
+    from polypod.sim.kinematic import KinematicSim
 
     hal = KinematicSim(board, terrain="flat", seed=seed)
     t_steady = board.loop.ramp_s + board.gait.period_s
@@ -224,8 +224,8 @@ def model_vs_sim(args):
     on the simulator's flat ground, k from the geometry and that v_open)."""
     import numpy as np
 
-    import boards
-    from firmware.models import ContactModel, k_from_geometry, speed_band
+    from polypod import boards
+    from polypod.firmware.models import ContactModel, k_from_geometry, speed_band
     conds = []
     grid_rg = (0.0, 0.08, 0.17, 0.25, 0.32)
     for legs in _legs(args):

@@ -8,7 +8,7 @@ import signal
 import sys
 import time
 
-from tools.common import add_board_options, load, setup_logging
+from polypod.cli.common import add_board_options, load, setup_logging
 
 DEFAULT_TERRAIN = "rugose:0.32"
 
@@ -44,12 +44,12 @@ def terrain_spec(args) -> str | None:
 
 def build(args, board):
     """The HAL the options ask for."""
-    from hal.factory import build_hal
+    from polypod.backends import build_hal
     if args.hardware:
-        from hal.budget import check_rate
+        from polypod.hal.budget import check_rate
         check_rate(board)
         return build_hal(board, "hardware")
-    from sim_hal.terrain import make_terrain
+    from polypod.sim.terrain import make_terrain
     return build_hal(board, args.sim, terrain=make_terrain(terrain_spec(args), seed=args.seed), seed=args.seed,
                      realtime=args.realtime)
 
@@ -57,14 +57,14 @@ def build(args, board):
 def _notifier():
     if not os.environ.get("NOTIFY_SOCKET"):
         return None
-    from tools.sdnotify import Notifier
+    from polypod.cli.sdnotify import Notifier
     return Notifier.from_env()
 
 
 def run(args) -> int:
-    from firmware.controllers import make_controller
-    from firmware.runtime import Firmware
-    from firmware.telemetry import Telemetry
+    from polypod.firmware.controllers import make_controller
+    from polypod.firmware.runtime import Firmware
+    from polypod.firmware.telemetry import Telemetry
 
     board = load(args)
     if args.hardware and (args.terrain or args.terrain_file or args.realtime or args.sim != "kinematic"

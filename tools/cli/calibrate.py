@@ -22,7 +22,7 @@ from dataclasses import dataclass, replace
 from datetime import datetime, timezone
 from pathlib import Path
 
-from tools.common import add_board_options, load, write_atomic
+from polypod.cli.common import add_board_options, load, write_atomic
 
 MAX_OFFSET_DEG = 30.0       # what the board loader accepts (boards.build_board)
 MIN_SEPARATION_COUNTS = 20  # lifted minimum - standing maximum below this: refused
@@ -53,7 +53,7 @@ def read_calibration(board) -> tuple[dict, dict, dict]:
 def save_calibration(board, offsets_deg: dict | None = None, thresholds: dict | None = None,
                      step: str = "") -> Path:
     """Merge new results into the board's calibration file, check it loads, write it atomically."""
-    import boards
+    from polypod import boards
     offsets, th, meta = read_calibration(board)
     offsets.update(offsets_deg or {})
     th.update(thresholds or {})
@@ -76,7 +76,7 @@ def save_calibration(board, offsets_deg: dict | None = None, thresholds: dict | 
 
 
 class CalibrationError(ValueError):
-    """One line naming what and the fix (tools.cli prints ValueErrors as one line)."""
+    """One line naming what and the fix (polypod.cli prints ValueErrors as one line)."""
 
 
 # ---------------------------------------------------------------- prompts
@@ -114,7 +114,7 @@ class Found:
 
     @property
     def model(self) -> str:
-        from hal.dynamixel import product
+        from polypod.hal.dynamixel import product
         return product(self.model_number)
 
     def where(self) -> str:
@@ -125,7 +125,7 @@ def combos(bauds: list[int] | None = None, protocols=(1, 2)) -> list[tuple[int, 
     """(baud, protocol) pairs where a supported servo can be: Protocol 1.0 at the
     AX-12A's rates and the XL430's (an XL430 can be switched to 1.0), 2.0 at the
     XL430's. Factory rates first, so a new servo shows up early."""
-    from hal.dynamixel import AX_BAUD_CODES, XL_BAUD_CODES
+    from polypod.hal.dynamixel import AX_BAUD_CODES, XL_BAUD_CODES
     rates = {1: set(AX_BAUD_CODES) | set(XL_BAUD_CODES), 2: set(XL_BAUD_CODES)}
     first = {1_000_000: 0, 57_600: 1}
     out = [(b, p) for p in protocols for b in rates[p] if bauds is None or b in bauds]
@@ -149,7 +149,7 @@ def find(port, pairs, ids, latency_ms: float, timeout_ms: float | None = None, a
     bauds the SDK could not set. Per pair: unicast pings with a short timeout (or
     `timeout_ms`; `extra_ms` more for servos that should be there), or a 2.0
     broadcast ping where that costs less (many IDs, slow baud)."""
-    from hal.interfaces import HalConfigError
+    from polypod.hal.interfaces import HalConfigError
     found, skipped, current = [], [], None
     for baud, protocol in pairs:
         if baud != current:
@@ -203,7 +203,7 @@ def _progress(stream=None):
 
 
 def _open(device: str, baud: int, latency_ms: float, name: str = ""):
-    from hal.dynamixel import open_port
+    from polypod.hal.dynamixel import open_port
     return open_port(device, baud, latency_ms, name)
 
 
@@ -217,7 +217,7 @@ def patient(port, baud: int | None = None) -> None:
 
 def _latency(device: str, default_ms: float) -> float:
     """The USB latency timer where the system tells it (a fresh FTDI adapter: 16 ms)."""
-    from hal.dynamixel import latency_timer_ms
+    from polypod.hal.dynamixel import latency_timer_ms
     lat = latency_timer_ms(device)
     return float(lat) if lat is not None else default_ms
 
@@ -265,7 +265,7 @@ def scan_cmd(args) -> int:
 
 # ---------------------------------------------------------------- set-id
 def set_id_cmd(args) -> int:
-    from hal.dynamixel import MODEL_BY_NUMBER, MODELS
+    from polypod.hal.dynamixel import MODEL_BY_NUMBER, MODELS
     a, b = args.from_id, args.to_id
     if b > 252:
         raise CalibrationError(f"--to {b}: use an ID from 0 to 252 (253 must never be an AX-12A's, 254 is broadcast)")
@@ -328,7 +328,7 @@ def ping_known(port, dxl_id: int, protocol: int, attempts: int = 3):
 
 # ---------------------------------------------------------------- setup
 def setup_cmd(args) -> int:
-    from hal.dynamixel import AX_BAUD_CODES, MODELS, XL_BAUD_CODES, DynamixelJoints, _Servo
+    from polypod.hal.dynamixel import AX_BAUD_CODES, MODELS, XL_BAUD_CODES, DynamixelJoints, _Servo
     board = load(args)
     helper = DynamixelJoints(board, clock=None, emit=lambda *a, **k: None)  # the backend's own servo settings
     for bus in board.buses:
@@ -416,7 +416,7 @@ def setup_cmd(args) -> int:
 
 # ---------------------------------------------------------------- zero
 def zero_cmd(args) -> int:
-    from hal.dynamixel import MODELS, signed32, ticks_to_joint
+    from polypod.hal.dynamixel import MODELS, signed32, ticks_to_joint
     board = load(args)
     ports = _open_board_ports(board)
     try:
@@ -508,8 +508,8 @@ def _sample(contacts, n: int) -> list[list[int]]:
 
 
 def contacts_cmd(args) -> int:
-    from hal.interfaces import MonotonicClock
-    from hal.mpr121 import Mpr121Contacts
+    from polypod.hal.interfaces import MonotonicClock
+    from polypod.hal.mpr121 import Mpr121Contacts
     board = load(args)
     if args.yes:
         raise CalibrationError("contacts needs the robot lifted, then standing: run it without --yes "
@@ -555,8 +555,8 @@ def contacts_cmd(args) -> int:
 # ---------------------------------------------------------------- check
 def frame(board, ports: dict, contacts) -> tuple[str, int]:
     """One view of the robot: (text, number of problems). Reads only; writes nothing."""
-    from hal.interfaces import CONTACT
-    from hal.dynamixel import (AX_ERROR_NAMES, AX_HEALTH_SIZE, AX_PRESENT_POSITION, MODELS, XL_ALERT,
+    from polypod.hal.interfaces import CONTACT
+    from polypod.hal.dynamixel import (AX_ERROR_NAMES, AX_HEALTH_SIZE, AX_PRESENT_POSITION, MODELS, XL_ALERT,
                                XL_ERROR_NAMES, XL_HARDWARE_ERROR, XL_POS_HEALTH_SIZE, XL_PRESENT_POSITION,
                                XL_PRESENT_VOLTAGE, signed32, ticks_to_joint)
     lines = [f"{board.name}   {datetime.now().strftime('%H:%M:%S')}",
@@ -610,8 +610,8 @@ def frame(board, ports: dict, contacts) -> tuple[str, int]:
 
 
 def check_cmd(args) -> int:
-    from hal.interfaces import HalError, MonotonicClock
-    from hal.mpr121 import Mpr121Contacts
+    from polypod.hal.interfaces import HalError, MonotonicClock
+    from polypod.hal.mpr121 import Mpr121Contacts
     board = load(args)
     ports = {}
     for bus in board.buses:
@@ -647,7 +647,7 @@ def check_cmd(args) -> int:
 def _guard(fn):
     """HAL misconfiguration is one line and exit 1, never a traceback."""
     def run(args) -> int:
-        from hal.interfaces import HalError
+        from polypod.hal.interfaces import HalError
         try:
             return fn(args)
         except HalError as e:

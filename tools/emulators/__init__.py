@@ -6,7 +6,7 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
-from hal import loopback
+from polypod.hal import loopback
 
 
 def board_file(directory, device: str, base: str = "centipede12", calibration: str | None = None,
@@ -15,7 +15,7 @@ def board_file(directory, device: str, base: str = "centipede12", calibration: s
 
     `calibration`: text of a calibration file written beside it; `edit(text) -> text`
     for further changes."""
-    import boards
+    from polypod import boards
     text = (boards.BOARDS_DIR / f"{base}.toml").read_text()
     text, n = re.subn(r'(?m)^device = "[^"]*"', f'device = "{device}"', text)
     if n == 0:
@@ -55,7 +55,7 @@ EMULATOR_LATENCY_MS = 30.0
 def emulator_board(directory, device: str, calibration: str | None = None, edit=None, base: str = "centipede12",
                    filename: str = "hw.toml"):
     """board_file() with the emulator's latency allowance, loaded."""
-    import boards
+    from polypod import boards
 
     def both(text):
         text = text.replace("latency_ms = 1.0", f"latency_ms = {EMULATOR_LATENCY_MS}")

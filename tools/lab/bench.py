@@ -12,12 +12,12 @@ import subprocess
 import sys
 import time
 
-import boards
+from polypod import boards
 
 EXTRA_BENCHES = (  # (title, "module:function"); each function(board_name) -> list[str]
-    ("models", "firmware.models:bench"),
-    ("hardware", "tools.bench_hardware:run"),
-    ("physics", "tools.sim_study_cmd:bench"),
+    ("models", "polypod.firmware.models:bench"),
+    ("hardware", "polypod.lab.bench_hardware:run"),
+    ("physics", "polypod.lab.sim_study:bench"),
 )
 
 
@@ -45,9 +45,9 @@ class WallClock:
 def firmware_tick(board) -> tuple[float, float]:
     """Median and p99 (ms) of the firmware's own work per tick: gait, contact ratio,
     controller, safety, telemetry, with a backend that costs nothing."""
-    from firmware.gait import Gait
-    from firmware.runtime import Firmware
-    from hal.loopback import LoopbackHal
+    from polypod.firmware.gait import Gait
+    from polypod.firmware.runtime import Firmware
+    from polypod.hal.loopback import LoopbackHal
     gait = Gait(board)
     ideal = lambda t: [int(s) for s in gait.targets(t, 0.0)[1]]  # noqa: E731
     hal = LoopbackHal(board, pattern=ideal, clock=WallClock())
@@ -60,7 +60,7 @@ def firmware_tick(board) -> tuple[float, float]:
 def gait_plain_vs_numpy(board, ticks: int = 20000) -> tuple[float, float]:
     """us per gait sample: the shipped plain-Python Gait.sample vs the same equations in numpy."""
     import numpy as np
-    from firmware.gait import Gait, coordination_offset_rad
+    from polypod.firmware.gait import Gait, coordination_offset_rad
     g = Gait(board)
     out, st = [0.0] * (4 * g.n), [False] * (2 * g.n)
     t0 = time.perf_counter()
@@ -83,9 +83,9 @@ def gait_plain_vs_numpy(board, ticks: int = 20000) -> tuple[float, float]:
 
 def sim_speed(board, cycles: int = 10) -> float:
     """Simulated seconds per wall second: firmware + kinematic simulator, R_g 0.32."""
-    from firmware.runtime import Firmware
-    from sim_hal.kinematic import KinematicSim
-    from sim_hal.terrain import make_terrain
+    from polypod.firmware.runtime import Firmware
+    from polypod.sim.kinematic import KinematicSim
+    from polypod.sim.terrain import make_terrain
     hal = KinematicSim(board, terrain=make_terrain("rugose:0.32", seed=1), seed=1)
     t0 = time.perf_counter()
     Firmware(board, hal, log=_quiet()).run(cycles)
@@ -95,7 +95,7 @@ def sim_speed(board, cycles: int = 10) -> float:
 def startup_s() -> float:
     """Wall time from spawning `polypod run` to its first tick."""
     t0 = time.time()
-    out = subprocess.run([sys.executable, "-m", "tools.cli", "run", "--cycles", "1", "--json"],
+    out = subprocess.run([sys.executable, "-m", "polypod", "run", "--cycles", "1", "--json"],
                          capture_output=True, text=True, check=True).stdout
     return json.loads(out)["summary"]["first_tick_unix_s"] - t0
 
@@ -103,10 +103,10 @@ def startup_s() -> float:
 def rss_over_hour(board) -> tuple[float, float, float]:
     """RSS (MiB) after 1/10 and all of a simulated hour of a run until stopped (as the
     service runs), and the wall time it took."""
-    from firmware.runtime import Firmware
-    from firmware.telemetry import Telemetry
-    from sim_hal.kinematic import KinematicSim
-    from sim_hal.terrain import make_terrain
+    from polypod.firmware.runtime import Firmware
+    from polypod.firmware.telemetry import Telemetry
+    from polypod.sim.kinematic import KinematicSim
+    from polypod.sim.terrain import make_terrain
 
     cycles = round(3600 / board.gait.period_s)
     marks: dict[int, float] = {}

@@ -2,7 +2,7 @@
 highest loop rate the board's buses carry."""
 from __future__ import annotations
 
-from tools.common import add_board_options, load
+from polypod.cli.common import add_board_options, load
 
 
 def register(sub) -> None:
@@ -12,6 +12,6 @@ def register(sub) -> None:
 
 
 def budget(args) -> int:
-    from hal.budget import budget_table
+    from polypod.hal.budget import budget_table
     print(budget_table(load(args)))
     return 0

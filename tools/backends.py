@@ -11,12 +11,12 @@ BACKENDS = ("kinematic", "physics", "hardware")
 def build_hal(board, backend: str = "kinematic", **options):
     """`kinematic` | `physics` (simulators: terrain=, seed=, realtime=, ...) | `hardware`."""
     if backend == "kinematic":
-        from sim_hal.kinematic import KinematicSim
+        from polypod.sim.kinematic import KinematicSim
         return KinematicSim(board, **options)
     if backend == "physics":
-        from sim_hal.physics import PhysicsSim
+        from polypod.sim.physics import PhysicsSim
         return PhysicsSim(board, **options)
     if backend == "hardware":
-        from hal.robot import HardwareHal
+        from polypod.hal.robot import HardwareHal
         return HardwareHal(board, **options)
     raise ValueError(f"unknown backend {backend!r}; choose one of: {', '.join(BACKENDS)}")

@@ -19,9 +19,9 @@ import shutil
 import subprocess
 from pathlib import Path
 
-from tools.common import write_atomic
+from polypod.cli.common import write_atomic
 
-DEPLOY = Path(__file__).resolve().parent / "deploy"
+DEPLOY = Path(__file__).resolve().parents[1] / "deploy"
 UNIT_NAME = "polypod.service"
 RULE_NAME = "99-polypod-usb-latency.rules"
 ENV_NAME = "polypod.env"
@@ -34,7 +34,7 @@ u {USER} - "polypod walking firmware" /var/lib/polypod
 
 
 class InstallError(ValueError):
-    """One line: what failed and how to fix it (tools.cli prints ValueErrors as one line)."""
+    """One line: what failed and how to fix it (polypod.cli prints ValueErrors as one line)."""
 
 
 def register(sub) -> None:
@@ -54,7 +54,7 @@ def register(sub) -> None:
 
 
 def install_cmd(args) -> int:
-    from boards import load_board, resolve
+    from polypod.boards import load_board, resolve
     board_src = resolve(args.board)
     load_board(str(board_src))  # refuse a board that does not load before touching anything
     root = Path(args.root)
@@ -85,7 +85,7 @@ def install(board_src: Path, root: Path, exec_path: str, real: bool = False, for
 
     # The board and its calibration, copied once: later edits happen in /etc/polypod.
     board_dst = etc / board_src.name
-    from boards import calibration_path_for
+    from polypod.boards import calibration_path_for
     if board_src.resolve() != board_dst.resolve():
         new = board_src.read_text(encoding="utf-8")
         if board_dst.exists() and board_dst.read_text(encoding="utf-8") != new and not force:

@@ -11,7 +11,7 @@ import math
 import statistics
 import time
 
-import boards
+from polypod import boards
 
 TICKS = 300
 
@@ -36,7 +36,7 @@ def _pct(values, q):
 
 def _emulator():
     try:
-        from tests.emulators.dynamixel_emulator import DynamixelEmulator, servos_for_board
+        from polypod.emulators.dynamixel_emulator import DynamixelEmulator, servos_for_board
     except ModuleNotFoundError:
         raise RuntimeError("the hardware bench needs the servo emulator in tests/emulators (run it from a "
                            "checkout)") from None
@@ -51,7 +51,7 @@ def _board_on(board, device: str):
 
 def _per_tick_minimum(board) -> tuple[float, float]:
     """(goals only, goals + the reads the backend must make) in bytes out a tick, from the budget."""
-    from hal.budget import transactions
+    from polypod.hal.budget import transactions
     goals = every = 0.0
     slot_plain = slot_extra = 0.0
     for t in transactions(board):
@@ -67,9 +67,9 @@ def _per_tick_minimum(board) -> tuple[float, float]:
 
 
 def run(board_name: str) -> list[str]:
-    from firmware.gait import Gait
-    from hal.budget import max_rate_hz, worst_tick_ms
-    from hal.dynamixel import DynamixelJoints, joint_to_ticks
+    from polypod.firmware.gait import Gait
+    from polypod.hal.budget import max_rate_hz, worst_tick_ms
+    from polypod.hal.dynamixel import DynamixelJoints, joint_to_ticks
     DynamixelEmulator, servos_for_board = _emulator()
 
     base = boards.load_board(board_name)

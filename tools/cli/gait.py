@@ -5,7 +5,7 @@ import csv
 import math
 import sys
 
-from tools.common import add_board_options, load
+from polypod.cli.common import add_board_options, load
 
 
 def register(sub) -> None:
@@ -25,7 +25,7 @@ def header(n: int) -> list[str]:
 
 
 def gait(args) -> int:
-    from firmware.gait import Gait
+    from polypod.firmware.gait import Gait
     board = load(args)
     rate = args.rate_hz or board.loop.rate_hz
     if rate <= 0:
