@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import math
 
-from polypod.boards import SERVO_SPEED_DEG_S
+from polypod.boards.servos import MODELS
 
 
 class TrackingFault(Exception):
@@ -28,7 +28,7 @@ class TrackingMonitor:
         self.names = board.joint_names
         self.lo = [j.min_rad for j in board.joints]
         self.hi = [j.max_rad for j in board.joints]
-        self.speed_rad_s = [math.radians(SERVO_SPEED_DEG_S[j.model]) for j in board.joints]
+        self.speed_rad_s = [math.radians(MODELS[j.model].speed_deg_s) for j in board.joints]
         self.limit_rad = board.safety.tracking_error_rad
         self.time_s = board.safety.tracking_time_s
         self.reset()

@@ -18,7 +18,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from polypod.hal.dynamixel import AX_HEALTH_SIZE, HEALTH_PERIOD_S, MODELS, XL_HEALTH_SIZE, XL_POS_HEALTH_SIZE
+from polypod.boards.servos import MODELS
+from polypod.hal.dynamixel import HEALTH_PERIOD_S
+from polypod.hal.dynamixel_table import AX_HEALTH_SIZE, XL_HEALTH_SIZE, XL_POS_HEALTH_SIZE
 from polypod.hal.interfaces import HalConfigError
 from polypod.hal.mpr121 import MODE_CHECK_PERIOD_S
 

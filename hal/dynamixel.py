@@ -1,7 +1,6 @@
-"""Dynamixel backend over dynamixel-sdk: AX-12A (Protocol 1.0), XL430 and 2XL430 (2.0).
+"""The Dynamixel joints backend: AX-12A (Protocol 1.0), XL430 and 2XL430 (2.0).
 
-A bus is a serial device path (USB adapter, UART, pseudo-terminal) and a baud. One
-port carries both protocols, one transaction at a time. Per tick and bus:
+Per tick and bus:
 
     write: ONE sync write per protocol (goal positions), no reply
     read:  ONE other transaction: the next AX-12A round-robin (its voltage and
@@ -9,407 +8,28 @@ port carries both protocols, one transaction at a time. Per tick and bus:
            XL430s' health by one sync read, or a re-read of a servo whose last
            reply was missing; plus one sync read of XL430 positions if asked for
 
-Packets are built by the SDK; this module chooses what to send. Where the SDK's
-defaults are wrong for a fixed-rate loop it is steered (timeouts), and its known
-pitfalls are stepped around (hardware.md, "Pitfalls"). dynamixel_sdk and serial are
-imported inside functions so the simulator runs on any machine.
+The servo facts are the catalogue's (`polypod.boards.servos`), what the registers
+mean is `dynamixel_table`'s, the port and its transactions `dynamixel_port`'s.
 """
 from __future__ import annotations
 
-import errno
 import math
-import os
-import select
 from dataclasses import dataclass, field
-from pathlib import Path
 
+from polypod.boards.servos import (MODELS, XL_DRIVE_MODE, XL_HARDWARE_ERROR, XL_HOMING_OFFSET, XL_OPERATING_MODE,
+                                   XL_POSITION_MODE, XL_PRESENT_POSITION, XL_PRESENT_VOLTAGE, XL_PROFILE_ACCELERATION,
+                                   ServoModel, product)
+from polypod.hal.dynamixel_port import DxlPort, latency_timer_ms, latency_timer_path, open_port
+from polypod.hal.dynamixel_table import (AX_HEALTH_SIZE, AX_HW_BITS, XL_ALERT, XL_HEALTH_SIZE, XL_POS_HEALTH_SIZE,
+                                         decode_status, error_names, joint_to_ticks, signed32,
+                                         ticks_to_joint)
 from polypod.hal.interfaces import HalConfigError, HalFault
 
-# ------------------------------------------------------------------ control tables (e-manual)
-# AX-12A, Protocol 1.0
-AX_MODEL_NUMBER, AX_ID, AX_BAUD, AX_RETURN_DELAY = 0, 3, 4, 5
-AX_CW_LIMIT, AX_CCW_LIMIT, AX_STATUS_RETURN = 6, 8, 16
-AX_TORQUE_ENABLE, AX_GOAL_POSITION, AX_MOVING_SPEED = 24, 30, 32
-AX_PRESENT_POSITION, AX_PRESENT_VOLTAGE, AX_PRESENT_TEMPERATURE = 36, 42, 43
-# status error bits
-AX_ERR_VOLTAGE, AX_ERR_ANGLE, AX_ERR_OVERHEAT, AX_ERR_RANGE = 0x01, 0x02, 0x04, 0x08
-AX_ERR_CHECKSUM, AX_ERR_OVERLOAD, AX_ERR_INSTRUCTION = 0x10, 0x20, 0x40
-
-# XL430-W250 and 2XL430-W250, Protocol 2.0
-XL_MODEL_NUMBER, XL_ID, XL_BAUD, XL_RETURN_DELAY, XL_DRIVE_MODE, XL_OPERATING_MODE = 0, 7, 8, 9, 10, 11
-XL_PROTOCOL_TYPE, XL_HOMING_OFFSET, XL_MAX_POSITION_LIMIT, XL_MIN_POSITION_LIMIT = 13, 20, 48, 52
-XL_TORQUE_ENABLE, XL_STATUS_RETURN, XL_HARDWARE_ERROR = 64, 68, 70
-XL_PROFILE_ACCELERATION, XL_PROFILE_VELOCITY, XL_GOAL_POSITION = 108, 112, 116
-XL_PRESENT_POSITION, XL_PRESENT_VOLTAGE, XL_PRESENT_TEMPERATURE = 132, 144, 146
-XL_POSITION_MODE = 3
-XL_ALERT = 0x80          # status error bit 7: read XL_HARDWARE_ERROR
-XL_ERRNUM_MASK = 0x7F    # status error number (result fail, CRC, access, ...)
-XL_HW_VOLTAGE, XL_HW_OVERHEAT, XL_HW_ENCODER, XL_HW_SHOCK, XL_HW_OVERLOAD = 0x01, 0x04, 0x08, 0x10, 0x20
-
-RETURN_DELAY_MAX_MS = 0.508  # register maximum 254 x 2 us: what an unconfigured servo may wait
 STATUS_RETURN_ALL = 2    # every instruction answered: configuration writes are confirmed
 # (the loop's sync writes are broadcasts and never answered, whatever the level)
 HEALTH_PERIOD_S = 1.0    # voltage, temperature and error bits of every servo about this often
 
 
-@dataclass(frozen=True)
-class ServoModel:
-    name: str
-    number: int
-    protocol: int
-    ticks_per_deg: float
-    centre_ticks: int
-    max_ticks: int
-    id_addr: int
-    baud_addr: int
-    return_delay_addr: int
-    status_return_addr: int
-    torque_enable_addr: int
-    goal_addr: int
-    position_size: int
-    present_addr: int
-    voltage_addr: int
-    voltage_size: int
-    temperature_addr: int
-    min_limit_addr: int
-    max_limit_addr: int
-    limit_size: int
-    speed_addr: int
-    speed_size: int
-    hardware_error_addr: int | None
-
-    @property
-    def ticks_per_rad(self) -> float:
-        return self.ticks_per_deg * 180.0 / math.pi
-
-
-_AX = dict(protocol=1, ticks_per_deg=1023 / 300, centre_ticks=512, max_ticks=1023, id_addr=AX_ID,
-           baud_addr=AX_BAUD, return_delay_addr=AX_RETURN_DELAY, status_return_addr=AX_STATUS_RETURN,
-           torque_enable_addr=AX_TORQUE_ENABLE, goal_addr=AX_GOAL_POSITION, position_size=2,
-           present_addr=AX_PRESENT_POSITION, voltage_addr=AX_PRESENT_VOLTAGE, voltage_size=1,
-           temperature_addr=AX_PRESENT_TEMPERATURE, min_limit_addr=AX_CW_LIMIT, max_limit_addr=AX_CCW_LIMIT,
-           limit_size=2, speed_addr=AX_MOVING_SPEED, speed_size=2, hardware_error_addr=None)
-_XL = dict(protocol=2, ticks_per_deg=4095 / 360, centre_ticks=2048, max_ticks=4095, id_addr=XL_ID,
-           baud_addr=XL_BAUD, return_delay_addr=XL_RETURN_DELAY, status_return_addr=XL_STATUS_RETURN,
-           torque_enable_addr=XL_TORQUE_ENABLE, goal_addr=XL_GOAL_POSITION, position_size=4,
-           present_addr=XL_PRESENT_POSITION, voltage_addr=XL_PRESENT_VOLTAGE, voltage_size=2,
-           temperature_addr=XL_PRESENT_TEMPERATURE, min_limit_addr=XL_MIN_POSITION_LIMIT,
-           max_limit_addr=XL_MAX_POSITION_LIMIT, limit_size=4, speed_addr=XL_PROFILE_VELOCITY, speed_size=4,
-           hardware_error_addr=XL_HARDWARE_ERROR)
-MODELS: dict[str, ServoModel] = {
-    "ax12a": ServoModel("ax12a", 12, **_AX),
-    "xl430": ServoModel("xl430", 1060, **_XL),
-    "2xl430": ServoModel("2xl430", 1090, **_XL),
-}
-MODEL_BY_NUMBER = {m.number: m.name for m in MODELS.values()}
-PRODUCT_NAMES = {"ax12a": "AX-12A", "xl430": "XL430-W250", "2xl430": "2XL430-W250"}
-
-# Register codes of the baud rates the SDK can set (AX: 2 Mbps / (v + 1), rounded in the e-manual)
-AX_BAUD_CODES = {1_000_000: 1, 500_000: 3, 400_000: 4, 250_000: 7, 200_000: 9, 115_200: 16, 57_600: 34,
-                 19_200: 103, 9_600: 207}
-XL_BAUD_CODES = {9_600: 0, 57_600: 1, 115_200: 2, 1_000_000: 3, 2_000_000: 4, 3_000_000: 5, 4_000_000: 6}
-
-
-def product(model_number: int | None) -> str:
-    name = MODEL_BY_NUMBER.get(model_number or -1)
-    return f"{PRODUCT_NAMES[name]} (model {model_number})" if name else f"model {model_number}"
-
-
-# ------------------------------------------------------------------ angles <-> ticks
-def joint_to_ticks(joint, angle_rad: float) -> tuple[int, bool]:
-    """Goal ticks of a joint angle, clamped to the joint's limits: (ticks, clamped).
-
-    servo angle = centre + orientation x (joint angle + calibrated offset)."""
-    m = MODELS[joint.model]
-    clamped = False
-    if angle_rad < joint.min_rad:
-        angle_rad, clamped = joint.min_rad, True
-    elif angle_rad > joint.max_rad:
-        angle_rad, clamped = joint.max_rad, True
-    ticks = math.floor(m.centre_ticks + joint.orientation * (angle_rad + joint.offset_rad) * m.ticks_per_rad + 0.5)
-    return min(m.max_ticks, max(0, ticks)), clamped
-
-
-def ticks_to_joint(joint, ticks: int) -> float:
-    m = MODELS[joint.model]
-    return joint.orientation * (ticks - m.centre_ticks) / m.ticks_per_rad - joint.offset_rad
-
-
-def signed32(value: int) -> int:
-    """XL430 present position is signed 32-bit; the SDK hands it back unsigned."""
-    return value - (1 << 32) if value >= 1 << 31 else value
-
-
-# ------------------------------------------------------------------ the port
-def latency_timer_path(device: str, sysfs_root: str = "/sys") -> Path | None:
-    """The FTDI latency timer file of a ttyUSB device, where the system exposes it."""
-    names = {os.path.basename(device), os.path.basename(os.path.realpath(device))}
-    for name in sorted(names):
-        path = Path(sysfs_root) / "bus" / "usb-serial" / "devices" / name / "latency_timer"
-        if name.startswith("ttyUSB") and path.is_file():
-            return path
-    return None
-
-
-def latency_timer_ms(device: str, sysfs_root: str = "/sys") -> int | None:
-    path = latency_timer_path(device, sysfs_root)
-    try:
-        return int(path.read_text().strip()) if path else None
-    except (OSError, ValueError):
-        return None
-
-
-_PORT_CLASS = None
-
-
-def _port_class():
-    """PortHandler whose packet timeouts come from the baud and the bus's latency
-    allowance, not the SDK's 2 x 16 ms + 2 ms, and which counts what it sends."""
-    global _PORT_CLASS
-    if _PORT_CLASS is None:
-        from dynamixel_sdk import PortHandler
-
-        class TimedPortHandler(PortHandler):
-            latency_ms = 1.0
-            return_delay_ms = RETURN_DELAY_MAX_MS   # until configure has set every return delay to 0
-            fixed_timeout_ms: float | None = None
-            bytes_written = 0
-            packets_written = 0
-
-            def setPacketTimeout(self, packet_length):
-                # packet_length = the reply's bytes; the request is of the same order, so
-                # twice the reply's wire time, plus the allowance for USB latency and scheduling
-                self.packet_start_time = self.getCurrentTime()
-                if self.fixed_timeout_ms is not None:
-                    self.packet_timeout = self.fixed_timeout_ms
-                else:
-                    self.packet_timeout = (2.0 * self.tx_time_per_byte * packet_length + self.return_delay_ms
-                                           + self.latency_ms)
-
-            def readPort(self, length):
-                # The SDK polls this in a tight loop until its deadline. Waiting in
-                # select() for the first byte instead frees the core (and the GIL)
-                # while the reply is on its way; the deadline is unchanged.
-                data = self.ser.read(length)
-                if not data and self.packet_timeout > 0:
-                    left_ms = self.packet_timeout - self.getTimeSinceStart()
-                    if left_ms > 0:
-                        select.select([self.ser.fileno()], [], [], min(left_ms, 100.0) / 1e3)
-                        data = self.ser.read(length)
-                return data
-
-            tx_only = False
-
-            def clearPort(self):
-                # the SDK flushes the input before every packet; a broadcast that waits
-                # for no reply has nothing to protect (the next read flushes anyway)
-                if not self.tx_only:
-                    self.ser.reset_input_buffer()
-
-            def writePort(self, packet):
-                n = self.ser.write(packet)
-                self.bytes_written += n or 0
-                self.packets_written += 1
-                return n
-
-        _PORT_CLASS = TimedPortHandler
-    return _PORT_CLASS
-
-
-def _needs_stuffing(seq) -> bool:
-    """True if FF FF FD occurs: the SDK 4.1.0 would send such a 2.0 packet unstuffed."""
-    return any(seq[i] == 0xFF and seq[i + 1] == 0xFF and seq[i + 2] == 0xFD for i in range(len(seq) - 2))
-
-
-def _le(value: int, size: int) -> list[int]:
-    return [(value >> (8 * k)) & 0xFF for k in range(size)]
-
-
-class DxlPort:
-    """One serial port carrying Protocol 1.0 and 2.0 transactions, one at a time."""
-
-    def __init__(self, port, device: str, baud: int, latency_ms: float):
-        from dynamixel_sdk import PacketHandler
-        self.port = port
-        self.device = device
-        self.baud = baud
-        self.latency_ms = latency_ms
-        self.ph = {1: PacketHandler(1.0), 2: PacketHandler(2.0)}
-        self.last_result = 0
-        self.last_error = 0
-
-    # ---- introspection for counters and benchmarks
-    @property
-    def bytes_written(self) -> int:
-        return self.port.bytes_written
-
-    @property
-    def packets_written(self) -> int:
-        return self.port.packets_written
-
-    def set_baud(self, baud: int) -> None:
-        if self.port.getCFlagBaud(baud) <= 0:
-            raise HalConfigError(f"{self.device}: dynamixel-sdk cannot set {baud} baud; use 57600, 115200, "
-                                 "1000000, 2000000, 3000000 or 4000000")
-        if not self.port.setBaudRate(baud):
-            raise HalConfigError(f"{self.device}: could not set {baud} baud")
-        self.baud = baud
-
-    def set_timeout_ms(self, ms: float | None) -> None:
-        """A fixed reply timeout (e.g. for a slow scan); None: from the baud and latency."""
-        self.port.fixed_timeout_ms = ms
-
-    def settle(self) -> None:
-        """After a failed transaction: let a late reply arrive, then drop it, so an
-        immediate retry cannot take it for its own answer."""
-        import time
-        time.sleep(max(0.002, 2e-3 * self.latency_ms))
-        self.port.clearPort()
-
-    def close(self) -> None:
-        try:
-            if self.port.is_open:
-                self.port.closePort()
-        except OSError:
-            pass
-
-    # ---- transactions
-    def ping(self, dxl_id: int, protocol: int) -> int | None:
-        """Model number, or None if nothing answered."""
-        try:
-            model, result, error = self.ph[protocol].ping(self.port, dxl_id)
-        except IndexError:
-            # a late reply to an earlier instruction of this ID taken as the answer: the
-            # SDK then indexes data that is not there. Treat it as no answer.
-            self.port.is_using = False
-            self.last_result, self.last_error = -1, 0
-            return None
-        self.last_result, self.last_error = result, error
-        return model if result == 0 else None
-
-    def broadcast_ping(self) -> dict[int, int]:
-        """Protocol 2.0: {id: model number} of every 2.0 servo at this baud."""
-        found, result = self.ph[2].broadcastPing(self.port)
-        self.last_result = result
-        return {i: v[0] for i, v in (found or {}).items()}
-
-    def read_status(self, dxl_id: int, protocol: int, addr: int, size: int) -> tuple[int | None, int | None]:
-        """(value, status error byte); (None, None) when no valid reply came back.
-
-        An error reply carries no data: 2.0 readTxRx then hands back the CRC as data
-        (hardware.md), so the value is trusted only when the error allows it."""
-        data, result, error = self.ph[protocol].readTxRx(self.port, dxl_id, addr, size)
-        self.last_result, self.last_error = result, error
-        if result != 0:
-            return None, None
-        bad = (AX_ERR_RANGE | AX_ERR_CHECKSUM | AX_ERR_INSTRUCTION) if protocol == 1 else XL_ERRNUM_MASK
-        if error & bad or len(data) != size:
-            return None, error
-        return int.from_bytes(bytes(data), "little"), error
-
-    def read(self, dxl_id: int, protocol: int, addr: int, size: int) -> int | None:
-        return self.read_status(dxl_id, protocol, addr, size)[0]
-
-    def write_status(self, dxl_id: int, protocol: int, addr: int, size: int, value: int) -> int | None:
-        """Write with reply: the status error byte, or None if no reply came back."""
-        data = _le(value, size)
-        if protocol == 2 and _needs_stuffing([0x03, addr & 0xFF, addr >> 8, *data]):
-            raise ValueError(f"{self.device}: writing {value} to address {addr} of ID {dxl_id} needs byte "
-                             "stuffing, which dynamixel-sdk 4.1.0 drops; choose another value")
-        result, error = self.ph[protocol].writeTxRx(self.port, dxl_id, addr, size, data)
-        self.last_result, self.last_error = result, error
-        return error if result == 0 else None
-
-    def write(self, dxl_id: int, protocol: int, addr: int, size: int, value: int) -> bool:
-        error = self.write_status(dxl_id, protocol, addr, size, value)
-        bad = (AX_ERR_RANGE | AX_ERR_CHECKSUM | AX_ERR_INSTRUCTION | AX_ERR_ANGLE) if protocol == 1 else XL_ERRNUM_MASK
-        return error is not None and not error & bad
-
-    def sync_write(self, protocol: int, addr: int, size: int, params: list[int]) -> bool:
-        """One broadcast sync write of `params` ([id, data...] per servo); no reply."""
-        self.port.tx_only = True
-        try:
-            result = self.ph[protocol].syncWriteTxOnly(self.port, addr, size, params, len(params))
-        finally:
-            self.port.tx_only = False
-            self.port.is_using = False
-        self.last_result = result
-        return result == 0
-
-    def sync_read(self, addr: int, size: int, ids: list[int]) -> dict[int, tuple[int | None, int]]:
-        """Protocol 2.0: {id: (value or None, error)} for the IDs that answered.
-
-        The replies are taken one status packet at a time and matched by ID, so a
-        silent servo costs only itself (the SDK's GroupSyncRead stops at the first
-        missing reply and drops the error bytes)."""
-        from dynamixel_sdk.protocol2_packet_handler import PKT_ERROR, PKT_ID, PKT_LENGTH_H, PKT_LENGTH_L, PKT_PARAMETER0
-        ph, port = self.ph[2], self.port
-        out: dict[int, tuple[int | None, int]] = {}
-        result = ph.syncReadTx(port, addr, size, list(ids), len(ids), False)
-        self.last_result = result
-        if result != 0:
-            port.is_using = False
-            return out
-        wanted = set(ids)
-        for _ in ids:
-            # the port stays busy after syncReadTx until rxPacket: nothing else may go out here
-            pkt, result = ph.rxPacket(port, False)
-            if result != 0:
-                break
-            dxl_id, error = pkt[PKT_ID], pkt[PKT_ERROR]
-            if dxl_id not in wanted:
-                continue
-            n_data = (pkt[PKT_LENGTH_L] | pkt[PKT_LENGTH_H] << 8) - 4
-            if error & XL_ERRNUM_MASK or n_data != size:
-                out[dxl_id] = (None, error)
-            else:
-                out[dxl_id] = (int.from_bytes(bytes(pkt[PKT_PARAMETER0 + 1:PKT_PARAMETER0 + 1 + size]), "little"),
-                               error)
-        port.is_using = False
-        return out
-
-
-def open_port(device: str, baud: int, latency_ms: float, bus_name: str = "") -> DxlPort:
-    """Open a Dynamixel bus; misconfiguration is one HalConfigError line with the fix."""
-    import fcntl
-    import serial
-
-    where = f"bus {bus_name} " if bus_name else ""
-    key = f"buses.{bus_name}.device" if bus_name else "the bus device"
-    if not os.path.exists(device):
-        raise HalConfigError(f"{where}serial device {device} not found: plug in the adapter (ls /dev/ttyUSB* "
-                             f"/dev/serial/by-id) or set {key} in the board")
-    port = _port_class()(device)
-    port.latency_ms = latency_ms
-    if port.getCFlagBaud(baud) <= 0:
-        raise HalConfigError(f"{where}{device}: dynamixel-sdk cannot set {baud} baud; use 57600, 115200, "
-                             "1000000, 2000000, 3000000 or 4000000")
-    port.baudrate = baud
-    try:
-        port.openPort()
-    except (serial.SerialException, OSError) as e:
-        code = getattr(e, "errno", None)
-        if code == errno.EACCES or "Permission denied" in str(e):
-            raise HalConfigError(f"{where}permission denied on {device}: add yourself to the dialout group "
-                                 "(sudo usermod -aG dialout $USER, then log in again)") from None
-        if code == errno.EBUSY or "busy" in str(e).lower():
-            raise HalConfigError(f"{where}{device} is busy: another program holds it (find it with "
-                                 f"fuser -v {device}) and stop it") from None
-        if code == errno.ENOENT:
-            raise HalConfigError(f"{where}serial device {device} not found: plug in the adapter or set {key} "
-                                 "in the board") from None
-        raise HalConfigError(f"{where}cannot open {device}: {e}; check the device path") from None
-    try:
-        # pyserial does not lock: make a second polypod (or a calibration tool) fail cleanly
-        fcntl.flock(port.ser.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except OSError:
-        port.closePort()
-        raise HalConfigError(f"{where}{device} is busy: another program holds it (find it with "
-                             f"fuser -v {device}) and stop it") from None
-    return DxlPort(port, device, baud, latency_ms)
-
-
-# ------------------------------------------------------------------ the backend
 def _retry(port: DxlPort, attempt):
     """Start-up transactions get one retry (after the line settles)."""
     result = attempt()
@@ -417,6 +37,37 @@ def _retry(port: DxlPort, attempt):
         port.settle()
         result = attempt()
     return result
+
+
+def configure_servo(port: DxlPort, joint, where: str) -> None:
+    """The board's settings into one servo, one confirmed register write at a time
+    (the backend's configure, and `polypod calibrate setup`)."""
+    m = MODELS[joint.model]
+    p = m.protocol
+    lo, _ = joint_to_ticks(joint, joint.min_rad)
+    hi, _ = joint_to_ticks(joint, joint.max_rad)
+    lo, hi = min(lo, hi), max(lo, hi)
+    steps = [("torque off", m.torque_enable_addr, 1, 0),   # first: 2.0 EEPROM is locked while torque is on
+             ("return delay 0", m.return_delay_addr, 1, 0),
+             ("status return level", m.status_return_addr, 1, STATUS_RETURN_ALL)]
+    if p == 2:
+        # the board is the one source of direction and offset: nothing servo-side may shift them
+        steps += [("position mode", XL_OPERATING_MODE, 1, XL_POSITION_MODE),
+                  ("drive mode", XL_DRIVE_MODE, 1, 0),
+                  ("homing offset 0", XL_HOMING_OFFSET, 4, 0),
+                  ("profile acceleration 0", XL_PROFILE_ACCELERATION, 4, 0)]
+    # angle limits from the board (AX: also keeps it out of wheel mode, both 0)
+    steps += [("min angle limit", m.min_limit_addr, m.limit_size, lo),
+              ("max angle limit", m.max_limit_addr, m.limit_size, hi),
+              # speed 0 = no servo-side profile (AX: full speed; XL: infinite profile
+              # velocity): the firmware streams the trajectory at the loop rate
+              ("speed", m.speed_addr, m.speed_size, 0)]
+    for what, addr, size, value in steps:
+        if not _retry(port, lambda: port.write(joint.id, p, addr, size, value)):
+            err = port.last_error
+            why = "no reply" if port.last_result != 0 else f"status error 0x{err:02X}"
+            raise HalConfigError(f"{where}: {joint.name} (ID {joint.id}) refused {what} ({why}): power-cycle it "
+                                 "and check its firmware with Dynamixel Wizard")
 
 
 @dataclass
@@ -456,14 +107,6 @@ class _Bus:
     next_ax: int = 0
     xl_health_t: float = -math.inf
     failing_since: float | None = None
-
-
-AX_ERROR_NAMES = ((AX_ERR_OVERLOAD, "overload"), (AX_ERR_OVERHEAT, "overheat"), (AX_ERR_VOLTAGE, "input voltage"))
-XL_ERROR_NAMES = ((XL_HW_OVERLOAD, "overload"), (XL_HW_OVERHEAT, "overheat"), (XL_HW_VOLTAGE, "input voltage"),
-                  (XL_HW_ENCODER, "encoder"), (XL_HW_SHOCK, "electrical shock"))
-AX_HEALTH_SIZE = AX_PRESENT_TEMPERATURE + 1 - AX_PRESENT_POSITION      # 36..43: position, speed, load, V, T
-XL_HEALTH_SIZE = XL_PRESENT_TEMPERATURE + 1 - XL_PRESENT_VOLTAGE       # 144..146: voltage, temperature
-XL_POS_HEALTH_SIZE = XL_PRESENT_TEMPERATURE + 1 - XL_PRESENT_POSITION  # 132..146 in one sync read
 
 
 class DynamixelJoints:
@@ -526,36 +169,9 @@ class DynamixelJoints:
                 f"({product(s.model.number)})" for s, m in wrong)
                 + ": fix joints.<name>.model in the board or fit the right servo")
         for s in bus.servos:
-            self.configure_servo(port, s, where)
+            configure_servo(port, s.joint, where)
         port.port.return_delay_ms = 0.0   # every servo now answers at once
         self._build_plan(bus)
-
-    def configure_servo(self, port: DxlPort, s: _Servo, where: str) -> None:
-        m, p = s.model, s.model.protocol
-        lo, _ = joint_to_ticks(s.joint, s.joint.min_rad)
-        hi, _ = joint_to_ticks(s.joint, s.joint.max_rad)
-        lo, hi = min(lo, hi), max(lo, hi)
-        steps = [("torque off", m.torque_enable_addr, 1, 0),   # first: 2.0 EEPROM is locked while torque is on
-                 ("return delay 0", m.return_delay_addr, 1, 0),
-                 ("status return level", m.status_return_addr, 1, STATUS_RETURN_ALL)]
-        if p == 2:
-            # the board is the one source of direction and offset: nothing servo-side may shift them
-            steps += [("position mode", XL_OPERATING_MODE, 1, XL_POSITION_MODE),
-                      ("drive mode", XL_DRIVE_MODE, 1, 0),
-                      ("homing offset 0", XL_HOMING_OFFSET, 4, 0),
-                      ("profile acceleration 0", XL_PROFILE_ACCELERATION, 4, 0)]
-        # angle limits from the board (AX: also keeps it out of wheel mode, both 0)
-        steps += [("min angle limit", m.min_limit_addr, m.limit_size, lo),
-                  ("max angle limit", m.max_limit_addr, m.limit_size, hi),
-                  # speed 0 = no servo-side profile (AX: full speed; XL: infinite profile
-                  # velocity): the firmware streams the trajectory at the loop rate
-                  ("speed", m.speed_addr, m.speed_size, 0)]
-        for what, addr, size, value in steps:
-            if not _retry(port, lambda: port.write(s.id, p, addr, size, value)):
-                err = port.last_error
-                why = "no reply" if port.last_result != 0 else f"status error 0x{err:02X}"
-                raise HalConfigError(f"{where}: {s.name} (ID {s.id}) refused {what} ({why}): power-cycle it "
-                                     "and check its firmware with Dynamixel Wizard")
 
     def _build_plan(self, bus: _Bus) -> None:
         """Per protocol: the sync write parameter list and where each servo's bytes go."""
@@ -614,7 +230,7 @@ class DynamixelJoints:
             out.update(got)
         for s in bus.ax:
             for _ in range(3):
-                v = port.read(s.id, 1, AX_PRESENT_POSITION, 2)
+                v = port.read(s.id, 1, s.model.present_addr, 2)
                 if v is not None:
                     out[s.id] = v
                     break
@@ -745,20 +361,19 @@ class DynamixelJoints:
     def _ax_read(self, bus: _Bus, s: _Servo, now: float, out: list) -> None:
         health = now - s.health_t >= HEALTH_PERIOD_S
         size = AX_HEALTH_SIZE if health else 2
-        value, error = bus.port.read_status(s.id, 1, AX_PRESENT_POSITION, size)
+        value, error = bus.port.read_status(s.id, 1, s.model.present_addr, size)
         self.counters["transactions"] += 1
         if value is None:
             self._failed(bus, s, now, error)
             return
         self._answered(s)
-        out[s.index] = ticks_to_joint(s.joint, value & 0xFFFF)
-        s.hw_bits = error & (AX_ERR_OVERLOAD | AX_ERR_OVERHEAT | AX_ERR_VOLTAGE)
-        names = [n for bit, n in AX_ERROR_NAMES if error & bit]
+        ticks, volt, temp = decode_status(s.model, s.model.present_addr, size, value)
+        out[s.index] = ticks_to_joint(s.joint, ticks)
+        s.hw_bits = error & AX_HW_BITS
         if health:
             s.health_t = now
-            s.voltage_v = ((value >> 48) & 0xFF) / 10.0
-            s.temperature_c = float((value >> 56) & 0xFF)
-        self._judge(s, names)
+            s.voltage_v, s.temperature_c = volt, temp
+        self._judge(s, error_names(1, error))
 
     def _xl_sync_read(self, bus: _Bus, group: list[_Servo], now: float, out: list, positions: bool,
                       health: bool) -> None:
@@ -778,13 +393,12 @@ class DynamixelJoints:
                 self._failed(bus, s, now, error)
                 continue
             self._answered(s)
+            ticks, volt, temp = decode_status(s.model, addr, size, value)
             if positions:
-                out[s.index] = ticks_to_joint(s.joint, signed32(value & 0xFFFFFFFF))
+                out[s.index] = ticks_to_joint(s.joint, ticks)
             if health:
-                hv = value >> (8 * (XL_PRESENT_VOLTAGE - addr))
                 s.health_t = now
-                s.voltage_v = (hv & 0xFFFF) / 10.0
-                s.temperature_c = float((hv >> 16) & 0xFF)
+                s.voltage_v, s.temperature_c = volt, temp
             if error & XL_ALERT:
                 if s.hw_bits <= 0 or health:   # read the cause once, then once per health period
                     bits = bus.port.read(s.id, 2, XL_HARDWARE_ERROR, 1)
@@ -792,10 +406,7 @@ class DynamixelJoints:
                     s.hw_bits = bits if bits is not None else (s.hw_bits or -1)
             else:
                 s.hw_bits = 0
-            names = [n for bit, n in XL_ERROR_NAMES if s.hw_bits > 0 and s.hw_bits & bit]
-            if s.hw_bits and not names:
-                names = ["hardware alert"]
-            self._judge(s, names)
+            self._judge(s, error_names(2, error, s.hw_bits))
 
     def _answered(self, s: _Servo) -> None:
         s.failing_since = None

@@ -78,14 +78,12 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, replace
 
-from polypod.boards import SERVO_SPEED_DEG_S
+from polypod.boards.servos import MODELS
 from polypod.hal.interfaces import ContactReading, Hal, contact_state
 from polypod.sim.clock import VirtualClock
 from polypod.sim.counts import ToeCounts
 from polypod.sim.terrain import Terrain, make_terrain
 
-# e-manual resolutions: AX-12A 1024 units over 300 deg, XL430 4096 over 360 deg
-RESOLUTION_DEG = {"ax12a": 300.0 / 1024.0, "xl430": 360.0 / 4096.0, "2xl430": 360.0 / 4096.0}
 
 
 @dataclass(frozen=True)
@@ -96,8 +94,8 @@ class KinematicParams:
     mu_toe: float = 0.5             # ASSUMPTION: printed toe on wooden blocks (PLA on wood 0.3-0.6)
     mu_belly: float = 0.3           # ASSUMPTION: PLA belly plate sliding on wood
     # Servos: no-load speeds (ROBOTIS e-manual; /work/shared/hardware.md)
-    ax12a_speed_dps: float = SERVO_SPEED_DEG_S["ax12a"]  # AX-12A: 59 rpm at 12 V
-    xl430_speed_dps: float = SERVO_SPEED_DEG_S["xl430"]  # XL430-W250 / 2XL430-W250: 57 rpm at 11.1 V
+    ax12a_speed_dps: float = MODELS["ax12a"].speed_deg_s  # AX-12A: 59 rpm at 12 V
+    xl430_speed_dps: float = MODELS["xl430"].speed_deg_s  # XL430-W250 / 2XL430-W250: 57 rpm at 11.1 V
     cable_ratio: float = 1.0        # leg pitch per lift-servo angle (board: 1:1 cable drum)
     quantise_reads: bool = True     # present angles in whole servo units, as the bus reports them
     # Legs and body, vertically
@@ -278,7 +276,7 @@ class KinematicSim(Hal):
         self._rate = [math.radians(speeds[j.model]) for j in joints]
         self._lo = [j.min_rad for j in joints]
         self._hi = [j.max_rad for j in joints]
-        self._res = [math.radians(RESOLUTION_DEG[j.model]) for j in joints]
+        self._res = [math.radians(MODELS[j.model].resolution_deg) for j in joints]
         self._inv_res = [1.0 / r for r in self._res]
         self.present = [0.0] * (4 * n)
         self.goals = [0.0] * (4 * n)

@@ -20,7 +20,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from polypod.boards import SERVO_SPEED_DEG_S
+from polypod.boards.servos import MODELS
 
 
 
@@ -35,9 +35,9 @@ class PhysicsParams:
 
     # ---- servos (position actuators: torque = clip(kp e, +-stall) - (stall / w0) qdot)
     ax12a_stall_torque_nm: float = 1.5          # datasheet: AX-12A ~1.5 N m at 12 V
-    ax12a_no_load_speed_rad_s: float = math.radians(SERVO_SPEED_DEG_S["ax12a"])  # datasheet: 59 rpm
+    ax12a_no_load_speed_rad_s: float = math.radians(MODELS["ax12a"].speed_deg_s)  # datasheet: 59 rpm
     xl430_stall_torque_nm: float = 1.4          # datasheet: (2)XL430-W250 ~1.4 N m at 11.1 V
-    xl430_no_load_speed_rad_s: float = math.radians(SERVO_SPEED_DEG_S["xl430"])  # datasheet: 57 rpm
+    xl430_no_load_speed_rad_s: float = math.radians(MODELS["xl430"].speed_deg_s)  # datasheet: 57 rpm
     servo_saturation_error_rad: float = math.radians(5.0)
     # estimate: position error at which a servo's P term reaches stall torque (AX-12A
     # compliance slope ~ a few degrees; the XL430's default gains are in the same range).

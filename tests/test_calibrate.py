@@ -16,7 +16,7 @@ from polypod.emulators.dynamixel_emulator import DynamixelEmulator, ax12a, servo
 from polypod.emulators.mpr121_model import MPR121Model, install
 from polypod.cli import calibrate as calibrate_cmd
 from polypod.cli.calibrate import CalibrationError
-from polypod.cli.common import write_atomic
+from polypod.boards.calibration import write_atomic
 
 AX_TPD, XL_TPD = 1023 / 300, 4095 / 360   # ticks per degree (e-manual), written here independently
 
@@ -196,7 +196,8 @@ def test_setup_refuses_two_servos_with_one_id(tmp_path, b8, capsys):
 
 def test_setup_stopped_half_way_finishes_when_run_again(tmp_path, b8, monkeypatch):
     """Ctrl-C after some servos took the new baud: a second run finds them at both rates."""
-    from polypod.hal.dynamixel import AX_BAUD, DxlPort
+    from polypod.boards.servos import AX_BAUD
+    from polypod.hal.dynamixel_port import DxlPort
     servos = _factory(b8)
     real, baud_writes = DxlPort.write, []
 
@@ -297,7 +298,7 @@ def test_zero_when_the_replace_fails_keeps_the_old_file(tmp_path, b8, monkeypatc
         def broken_replace(src, dst):
             raise OSError(28, "No space left on device")
         monkeypatch.setattr(os, "replace", broken_replace)
-        with pytest.raises(CalibrationError) as e:
+        with pytest.raises(boards.BoardError) as e:
             cli(["zero", "--board", str(path), "--yes"])
     assert boards.calibration_path_for(path).read_bytes() == before
     assert no_temp_files(tmp_path)

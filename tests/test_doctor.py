@@ -149,7 +149,7 @@ def test_a_broken_calibration_file_does_not_stop_the_other_checks(tmp_path, monk
 
 
 def test_the_port_held_by_the_service(tmp_path, monkeypatch, capsys):
-    from polypod.hal.dynamixel import open_port
+    from polypod.hal.dynamixel_port import open_port
     b8 = boards.load_board("centipede8")
     with DynamixelEmulator(servos_for_board(b8)) as emu:
         robot = Robot(tmp_path, monkeypatch, emu)

@@ -12,7 +12,10 @@ import os
 import pytest
 
 from polypod import boards
-from polypod.hal.dynamixel import MODELS, DynamixelJoints, joint_to_ticks, open_port, ticks_to_joint
+from polypod.boards.servos import MODELS
+from polypod.hal.dynamixel import DynamixelJoints
+from polypod.hal.dynamixel_port import open_port
+from polypod.hal.dynamixel_table import joint_to_ticks, ticks_to_joint
 from polypod.hal.interfaces import HalConfigError, HalFault
 from polypod.emulators import EMULATOR_LATENCY_MS, Events, ManualClock, emulator_board
 from polypod.emulators.dynamixel_emulator import DynamixelEmulator, ax12a, servos_for_board, two_xl430, xl430

@@ -72,8 +72,8 @@ def test_servos_track_goals_at_their_no_load_speed():
 def test_reads_are_in_whole_servo_units():
     sim = KinematicSim(BOARD)
     settle(sim, goals_with(leg_yaw_1=35.4), seconds=0.5)
-    # AX-12A: 1024 units over 300 deg; 35.4 deg is 120.8 units, read as 121
-    assert sim.joints.read()[2] == pytest.approx(121 * 300.0 / 1024.0 * DEG)
+    # AX-12A: 1023 units over 300 deg; 35.4 deg is 120.7 units, read as 121
+    assert sim.joints.read()[2] == pytest.approx(121 * 300.0 / 1023.0 * DEG)
 
 
 def test_writes_do_not_move_before_activate_nor_after_deactivate():

@@ -17,62 +17,20 @@ from __future__ import annotations
 import math
 import sys
 import time
-import tomllib
-from dataclasses import dataclass, replace
-from datetime import datetime, timezone
-from pathlib import Path
+from dataclasses import replace
+from datetime import datetime
 
-from polypod.cli.common import add_board_options, load, write_atomic
+from polypod.boards import MAX_OFFSET_DEG, write_calibration
+from polypod.cli.common import add_board_options, load
+from polypod.hal.dynamixel_scan import KNOWN_SERVO_WAIT_MS, combos, duplicates, find, patient, ping_known
 
-MAX_OFFSET_DEG = 30.0       # what the board loader accepts (boards.build_board)
 MIN_SEPARATION_COUNTS = 20  # lifted minimum - standing maximum below this: refused
 # The threshold sits a quarter of the way from the standing reading to the lifted
 # one, as the paper's 50 counts do between "grounded < 5" and "suspended > 200": a
 # toe only brushing the ground reads in between and should not count as contact.
 THRESHOLD_FRACTION = 0.25
 CONTACT_SAMPLES = 20
-FACTORY_RETURN_DELAY_MS = 0.5   # 250 x 2 us: new servos answer this late
-MARGIN_MS = 1.0                 # scheduling slack on top of wire time and latency
 CHECK_INTERVAL_S = 0.2
-# Talking to servos we know are there (not the loop, not a scan): a lost reply costs
-# this wait, a servo that answers costs nothing extra, so be generous.
-KNOWN_SERVO_WAIT_MS = 10.0
-
-
-# ---------------------------------------------------------------- files
-
-
-def read_calibration(board) -> tuple[dict, dict, dict]:
-    """(offsets_deg, thresholds_counts, meta) as the file has them; empty without a file."""
-    if not board.calibration_path:
-        return {}, {}, {}
-    raw = tomllib.loads(Path(board.calibration_path).read_text(encoding="utf-8"))
-    return dict(raw.get("offsets_deg", {})), dict(raw.get("thresholds_counts", {})), dict(raw.get("meta", {}))
-
-
-def save_calibration(board, offsets_deg: dict | None = None, thresholds: dict | None = None,
-                     step: str = "") -> Path:
-    """Merge new results into the board's calibration file, check it loads, write it atomically."""
-    from polypod import boards
-    offsets, th, meta = read_calibration(board)
-    offsets.update(offsets_deg or {})
-    th.update(thresholds or {})
-    # board order, so the file reads head to tail
-    offsets = {j.name: float(offsets[j.name]) for j in board.joints if j.name in offsets}
-    th = {leg.name: int(th[leg.name]) for leg in board.legs if leg.name in th}
-    meta.update({"board": board.name, "tool": "polypod calibrate"})
-    if step:
-        meta[step] = datetime.now(timezone.utc).isoformat(timespec="seconds")
-    text = boards.format_calibration(offsets, th, {k: str(v) for k, v in meta.items()})
-    path = boards.calibration_path_for(Path(board.path))
-    # the loader must accept what we write: a file it refuses would stop the robot
-    boards.build_board(board.raw, board.path, tomllib.loads(text), str(path))
-    try:
-        write_atomic(path, text)
-    except OSError as e:
-        raise CalibrationError(f"{path}: could not write the calibration ({e.strerror or e}); the old file is "
-                               "unchanged: check the folder is writable (sudo?) and run the step again") from None
-    return path
 
 
 class CalibrationError(ValueError):
@@ -104,91 +62,7 @@ class Prompt:
         return self._ask(instruction + " Press Enter (Ctrl-C stops, nothing is written) ") is not None
 
 
-# ---------------------------------------------------------------- finding servos
-@dataclass(frozen=True)
-class Found:
-    id: int
-    model_number: int
-    protocol: int
-    baud: int
-
-    @property
-    def model(self) -> str:
-        from polypod.hal.dynamixel import product
-        return product(self.model_number)
-
-    def where(self) -> str:
-        return f"{self.model} at {self.baud} bps, protocol {self.protocol}.0"
-
-
-def combos(bauds: list[int] | None = None, protocols=(1, 2)) -> list[tuple[int, int]]:
-    """(baud, protocol) pairs where a supported servo can be: Protocol 1.0 at the
-    AX-12A's rates and the XL430's (an XL430 can be switched to 1.0), 2.0 at the
-    XL430's. Factory rates first, so a new servo shows up early."""
-    from polypod.hal.dynamixel import AX_BAUD_CODES, XL_BAUD_CODES
-    rates = {1: set(AX_BAUD_CODES) | set(XL_BAUD_CODES), 2: set(XL_BAUD_CODES)}
-    first = {1_000_000: 0, 57_600: 1}
-    out = [(b, p) for p in protocols for b in rates[p] if bauds is None or b in bauds]
-    return sorted(out, key=lambda bp: (first.get(bp[0], 2), -bp[0], bp[1]))
-
-
-def ping_timeout_ms(baud: int, protocol: int, latency_ms: float) -> float:
-    """Wire time of a ping and its reply, the factory return delay, USB latency, slack."""
-    n_bytes = 12 if protocol == 1 else 24
-    return n_bytes * 10 / baud * 1e3 + FACTORY_RETURN_DELAY_MS + latency_ms + MARGIN_MS
-
-
-def broadcast_ms(baud: int) -> float:
-    """What dynamixel-sdk waits after a 2.0 broadcast ping (14-byte replies, 3 ms an ID)."""
-    return 14 * 252 * 10 / baud * 1e3 + 3 * 252 + 16
-
-
-def find(port, pairs, ids, latency_ms: float, timeout_ms: float | None = None, attempts: int = 1,
-         progress=None, extra_ms: float = 0.0) -> tuple[list[Found], list[int]]:
-    """Every servo among `ids` that answers at the (baud, protocol) pairs; also the
-    bauds the SDK could not set. Per pair: unicast pings with a short timeout (or
-    `timeout_ms`; `extra_ms` more for servos that should be there), or a 2.0
-    broadcast ping where that costs less (many IDs, slow baud)."""
-    from polypod.hal.interfaces import HalConfigError
-    found, skipped, current = [], [], None
-    for baud, protocol in pairs:
-        if baud != current:
-            try:
-                port.set_baud(baud)
-            except HalConfigError:
-                skipped.append(baud)
-                continue
-            current = baud
-        t_ms = timeout_ms or ping_timeout_ms(baud, protocol, latency_ms) + extra_ms
-        port.set_timeout_ms(t_ms)
-        if progress:
-            progress(f"{baud} bps, protocol {protocol}.0 ...")
-        here = []
-        if protocol == 2 and len(ids) * t_ms * attempts > broadcast_ms(baud):
-            for i, model in sorted(port.broadcast_ping().items()):
-                if i in ids:
-                    here.append(Found(i, model, 2, baud))
-        else:
-            for i in ids:
-                for _ in range(attempts):
-                    model = port.ping(i, protocol)
-                    if model is not None:
-                        here.append(Found(i, model, protocol, baud))
-                        break
-        if progress:
-            progress(f"{baud} bps, protocol {protocol}.0: " + (", ".join(f"ID {f.id}" for f in here) or "none"),
-                     done=True)
-        found += here
-    return found, skipped
-
-
-def duplicates(found: list[Found]) -> dict[int, list[Found]]:
-    by_id: dict[int, list[Found]] = {}
-    for f in found:
-        by_id.setdefault(f.id, []).append(f)
-    return {i: fs for i, fs in by_id.items() if len(fs) > 1}
-
-
+# ---------------------------------------------------------------- ports
 def _progress(stream=None):
     stream = stream or sys.stderr
     tty = stream.isatty()
@@ -203,21 +77,13 @@ def _progress(stream=None):
 
 
 def _open(device: str, baud: int, latency_ms: float, name: str = ""):
-    from polypod.hal.dynamixel import open_port
+    from polypod.hal.dynamixel_port import open_port
     return open_port(device, baud, latency_ms, name)
-
-
-def patient(port, baud: int | None = None) -> None:
-    """Set `baud` (if given) and a timeout for known servos: 40 bytes of wire time
-    (request and reply of the longest read here) plus KNOWN_SERVO_WAIT_MS."""
-    if baud is not None:
-        port.set_baud(baud)
-    port.set_timeout_ms(40 * 10 / port.baud * 1e3 + KNOWN_SERVO_WAIT_MS + port.latency_ms)
 
 
 def _latency(device: str, default_ms: float) -> float:
     """The USB latency timer where the system tells it (a fresh FTDI adapter: 16 ms)."""
-    from polypod.hal.dynamixel import latency_timer_ms
+    from polypod.hal.dynamixel_port import latency_timer_ms
     lat = latency_timer_ms(device)
     return float(lat) if lat is not None else default_ms
 
@@ -265,7 +131,7 @@ def scan_cmd(args) -> int:
 
 # ---------------------------------------------------------------- set-id
 def set_id_cmd(args) -> int:
-    from polypod.hal.dynamixel import MODEL_BY_NUMBER, MODELS
+    from polypod.boards.servos import MODEL_BY_NUMBER, MODELS
     a, b = args.from_id, args.to_id
     if b > 252:
         raise CalibrationError(f"--to {b}: use an ID from 0 to 252 (253 must never be an AX-12A's, 254 is broadcast)")
@@ -318,26 +184,18 @@ def set_id_cmd(args) -> int:
     return 0
 
 
-def ping_known(port, dxl_id: int, protocol: int, attempts: int = 3):
-    for _ in range(attempts):
-        model = port.ping(dxl_id, protocol)
-        if model is not None:
-            return model
-    return None
-
-
 # ---------------------------------------------------------------- setup
 def setup_cmd(args) -> int:
-    from polypod.hal.dynamixel import AX_BAUD_CODES, MODELS, XL_BAUD_CODES, DynamixelJoints, _Servo
+    from polypod.boards.servos import MODELS
+    from polypod.hal.dynamixel import configure_servo
     board = load(args)
-    helper = DynamixelJoints(board, clock=None, emit=lambda *a, **k: None)  # the backend's own servo settings
     for bus in board.buses:
         joints = [j for j in board.joints if j.bus == bus.name]
         if not joints:
             continue
         for j in joints:
             m = MODELS[j.model]
-            if bus.baud not in (AX_BAUD_CODES if m.protocol == 1 else XL_BAUD_CODES):
+            if bus.baud not in m.baud_codes:
                 raise CalibrationError(f"{board.path}: buses.{bus.name}.baud: an {j.model} ({j.name}) cannot run at "
                                        f"{bus.baud} bps; use 1000000")
         lat = _latency(bus.device, bus.latency_ms)
@@ -391,15 +249,13 @@ def setup_cmd(args) -> int:
                 patient(port, baud)
                 group = [j for j in joints if where[j.name].baud == baud]
                 for j in group:
-                    helper.configure_servo(port, _Servo(0, j, MODELS[j.model], j.bus),
-                                            f"bus {bus.name} ({bus.device} at {baud} bps)")
+                    configure_servo(port, j, f"bus {bus.name} ({bus.device} at {baud} bps)")
                 if baud != bus.baud:
                     # baud last: the servo answers at the new rate from its next packet on. The
                     # two axes of a 2XL430 share it, so the second axis may already be gone.
                     for j in group:
                         m = MODELS[j.model]
-                        code = (AX_BAUD_CODES if m.protocol == 1 else XL_BAUD_CODES)[bus.baud]
-                        port.write(j.id, m.protocol, m.baud_addr, 1, code)
+                        port.write(j.id, m.protocol, m.baud_addr, 1, m.baud_codes[bus.baud])
             patient(port, bus.baud)
             silent = [j for j in joints
                       if ping_known(port, j.id, MODELS[j.model].protocol) != MODELS[j.model].number]
@@ -416,7 +272,8 @@ def setup_cmd(args) -> int:
 
 # ---------------------------------------------------------------- zero
 def zero_cmd(args) -> int:
-    from polypod.hal.dynamixel import MODELS, signed32, ticks_to_joint
+    from polypod.boards.servos import MODELS
+    from polypod.hal.dynamixel_table import decode_status, ticks_to_joint
     board = load(args)
     ports = _open_board_ports(board)
     try:
@@ -444,7 +301,7 @@ def zero_cmd(args) -> int:
             if v is None:
                 print(f"{j.name} (ID {j.id}) did not report its position: nothing written; check its cable")
                 return 1
-            ticks = signed32(v) if m.position_size == 4 else v
+            ticks = decode_status(m, m.present_addr, m.position_size, v)[0]
             # offset = the joint angle the servo reads at neutral with no offset applied
             off = math.degrees(ticks_to_joint(replace(j, offset_rad=0.0), ticks))
             offsets[j.name] = round(off, 3)
@@ -456,7 +313,7 @@ def zero_cmd(args) -> int:
             p.close()
     if bad:
         return _nothing_written(bad)
-    path = save_calibration(board, offsets_deg=offsets, step="zeroed")
+    path = write_calibration(board, offsets_deg=offsets, step="zeroed")
     for name, off in offsets.items():
         print(f"{name:<14} {off:+8.2f} deg")
     print(f"wrote {path}")
@@ -546,7 +403,7 @@ def contacts_cmd(args) -> int:
                     f"threshold {thresholds[leg.name]:>4}")
     if bad:
         return _nothing_written(bad)
-    path = save_calibration(board, thresholds=thresholds, step="contacts")
+    path = write_calibration(board, thresholds_counts=thresholds, step="contacts")
     print("\n".join(rows))
     print(f"wrote {path}")
     return 0
@@ -555,10 +412,9 @@ def contacts_cmd(args) -> int:
 # ---------------------------------------------------------------- check
 def frame(board, ports: dict, contacts) -> tuple[str, int]:
     """One view of the robot: (text, number of problems). Reads only; writes nothing."""
+    from polypod.boards.servos import MODELS, XL_HARDWARE_ERROR
+    from polypod.hal.dynamixel_table import XL_ALERT, decode_status, error_names, health_span, ticks_to_joint
     from polypod.hal.interfaces import CONTACT
-    from polypod.hal.dynamixel import (AX_ERROR_NAMES, AX_HEALTH_SIZE, AX_PRESENT_POSITION, MODELS, XL_ALERT,
-                               XL_ERROR_NAMES, XL_HARDWARE_ERROR, XL_POS_HEALTH_SIZE, XL_PRESENT_POSITION,
-                               XL_PRESENT_VOLTAGE, signed32, ticks_to_joint)
     lines = [f"{board.name}   {datetime.now().strftime('%H:%M:%S')}",
              f"{'joint':<14} {'ID':>3} {'deg':>7} {'volt':>5} {'temp':>5}  status"]
     problems = 0
@@ -568,8 +424,7 @@ def frame(board, ports: dict, contacts) -> tuple[str, int]:
             lines.append(f"{j.name:<14} {j.id:>3} {'':>7} {'':>5} {'':>5}  bus not open")
             problems += 1
             continue
-        addr, size = (AX_PRESENT_POSITION, AX_HEALTH_SIZE) if m.protocol == 1 else (XL_PRESENT_POSITION,
-                                                                                      XL_POS_HEALTH_SIZE)
+        addr, size = health_span(m)
         for _ in range(3):  # a lost reply is not a servo fault: ask again before saying so
             value, err = port.read_status(j.id, m.protocol, addr, size)
             if value is not None:
@@ -578,22 +433,17 @@ def frame(board, ports: dict, contacts) -> tuple[str, int]:
             lines.append(f"{j.name:<14} {j.id:>3} {'--':>7} {'--':>5} {'--':>5}  no reply")
             problems += 1
             continue
-        if m.protocol == 1:
-            ticks, volt, temp = value & 0xFFFF, (value >> 48) & 0xFF, (value >> 56) & 0xFF
-            errors = [n for bit, n in AX_ERROR_NAMES if err & bit]
-        else:
-            ticks = signed32(value & 0xFFFFFFFF)
-            hv = value >> (8 * (XL_PRESENT_VOLTAGE - XL_PRESENT_POSITION))
-            volt, temp = hv & 0xFFFF, (hv >> 16) & 0xFF
-            bits = (port.read(j.id, 2, XL_HARDWARE_ERROR, 1) or 0) if err & XL_ALERT else 0
-            errors = [n for bit, n in XL_ERROR_NAMES if bits & bit]
-            if err & XL_ALERT and not errors:
-                errors = ["hardware alert"]
-        if volt / 10 < board.safety.min_voltage_v:
+        ticks, volt, temp = decode_status(m, addr, size, value)
+        hw = 0
+        if m.protocol == 2 and err & XL_ALERT:
+            bits = port.read(j.id, 2, XL_HARDWARE_ERROR, 1)
+            hw = bits if bits is not None else -1
+        errors = error_names(m.protocol, err, hw)
+        if volt < board.safety.min_voltage_v:
             errors.append(f"below {board.safety.min_voltage_v:g} V")
         problems += bool(errors)
         angle = math.degrees(ticks_to_joint(j, ticks))
-        lines.append(f"{j.name:<14} {j.id:>3} {angle:>+7.1f} {volt / 10:>4.1f}V {temp:>4d}C  "
+        lines.append(f"{j.name:<14} {j.id:>3} {angle:>+7.1f} {volt:>4.1f}V {temp:>4.0f}C  "
                      + (", ".join(errors) or "ok"))
     lines.append("")
     if isinstance(contacts, str):

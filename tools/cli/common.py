@@ -2,10 +2,7 @@
 from __future__ import annotations
 
 import logging
-import os
 import sys
-import tempfile
-from pathlib import Path
 
 from polypod import boards
 
@@ -49,33 +46,3 @@ def setup_logging(level: str = "info", cycles_to_stderr: bool = False) -> loggin
     log.addHandler(out)
     log.addHandler(err)
     return log
-
-
-def write_atomic(path: str | os.PathLike, text: str) -> None:
-    """Replace `path` with `text` so that a crash leaves the old file or the new, never half of one.
-
-    Temp file in the same folder (os.replace is atomic only within a file system),
-    fsync before the rename (else the rename can reach the disk before the data),
-    fsync of the folder after it (else the rename itself can be lost at a power cut).
-    """
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
-        # mkstemp makes 0600; keep the old file's mode, else the usual 0644
-        os.chmod(tmp, path.stat().st_mode & 0o7777 if path.exists() else 0o644)
-        os.replace(tmp, path)
-    except BaseException:  # KeyboardInterrupt too: never leave the temp file behind
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
-    dfd = os.open(path.parent, os.O_RDONLY)
-    try:
-        os.fsync(dfd)
-    finally:
-        os.close(dfd)

@@ -15,8 +15,9 @@ import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
-from polypod.cli.calibrate import ping_known, combos, find, patient, read_calibration
+from polypod.boards import read_calibration
 from polypod.cli.common import add_board_options
+from polypod.hal.dynamixel_scan import combos, find, patient, ping_known
 
 
 @dataclass
@@ -77,7 +78,7 @@ def device_findings(device: str, key: str) -> list[Finding]:
 
 
 def latency_findings(device: str, allowance_ms: float, sysfs_root: str) -> list[Finding]:
-    from polypod.hal.dynamixel import latency_timer_ms, latency_timer_path
+    from polypod.hal.dynamixel_port import latency_timer_ms, latency_timer_path
     lat = latency_timer_ms(device, sysfs_root)
     name = os.path.basename(os.path.realpath(device))
     if lat is None:
@@ -94,8 +95,8 @@ def latency_findings(device: str, allowance_ms: float, sysfs_root: str) -> list[
 
 
 def servo_findings(board, bus, port, board_arg: str) -> list[Finding]:
-    from polypod.hal.dynamixel import (AX_ERROR_NAMES, AX_PRESENT_VOLTAGE, MODELS, XL_ERROR_NAMES, XL_HARDWARE_ERROR,
-                               XL_PRESENT_VOLTAGE, product)
+    from polypod.boards.servos import MODELS, XL_HARDWARE_ERROR, product
+    from polypod.hal.dynamixel_table import decode_status, error_names
     joints = [j for j in board.joints if j.bus == bus.name]
     out, missing = [], []
     patient(port)
@@ -110,7 +111,7 @@ def servo_findings(board, bus, port, board_arg: str) -> list[Finding]:
                             f"fit the right servo, or fix joints.{j.name}.model in the board"))
             continue
         # input voltage, and the error bits (AX: status byte of the read; XL: hardware error status)
-        v_addr, v_size = (AX_PRESENT_VOLTAGE, 1) if m.protocol == 1 else (XL_PRESENT_VOLTAGE, 2)
+        v_addr, v_size = m.voltage_addr, m.voltage_size
         value, err = None, None
         for _ in range(3):
             value, err = port.read_status(j.id, m.protocol, v_addr, v_size)
@@ -120,17 +121,15 @@ def servo_findings(board, bus, port, board_arg: str) -> list[Finding]:
             out.append(fail(f"{j.name} (ID {j.id}) answers a ping but not a read",
                             f"polypod calibrate setup --board {board_arg} (status return level)"))
             continue
-        if m.protocol == 1:
-            errors = [n for bit, n in AX_ERROR_NAMES if err & bit]
-        else:
-            bits = port.read(j.id, 2, XL_HARDWARE_ERROR, 1) or 0
-            errors = [n for bit, n in XL_ERROR_NAMES if bits & bit]
+        volt = decode_status(m, v_addr, v_size, value)[1]
+        hw = (port.read(j.id, 2, XL_HARDWARE_ERROR, 1) or 0) if m.protocol == 2 else 0
+        errors = error_names(m.protocol, err, hw)
         if errors:
             out.append(fail(f"{j.name} (ID {j.id}): {', '.join(errors)}",
                             "let it cool, check its load and supply, then power-cycle it (an XL430 clears its "
                             "error only at a reboot)"))
-        if value / 10 < board.safety.min_voltage_v:
-            out.append(fail(f"{j.name} (ID {j.id}): input {value / 10:.1f} V, below safety.min_voltage_v "
+        if volt < board.safety.min_voltage_v:
+            out.append(fail(f"{j.name} (ID {j.id}): input {volt:.1f} V, below safety.min_voltage_v "
                             f"{board.safety.min_voltage_v:g} V", "charge the battery or check the supply and cables"))
     if missing:
         # where are they? (a servo at another baud only needs `calibrate setup`)
@@ -153,7 +152,7 @@ def servo_findings(board, bus, port, board_arg: str) -> list[Finding]:
 
 
 def bus_findings(board, board_arg: str, sysfs_root: str) -> list[Finding]:
-    from polypod.hal.dynamixel import open_port
+    from polypod.hal.dynamixel_port import open_port
     from polypod.hal.interfaces import HalConfigError
     out = []
     for bus in board.buses:
@@ -226,7 +225,7 @@ def calibration_findings(board, board_arg: str) -> list[Finding]:
                                                             f"then polypod calibrate contacts --board {board_arg}")]
     try:
         offsets, thresholds, meta = read_calibration(board)
-    except (OSError, tomllib.TOMLDecodeError) as e:  # a broken file was already reported by the loader
+    except (OSError, boards.BoardError) as e:  # a broken file was already reported by the loader
         return [fail(f"{board.calibration_path}: {e}")]
     out = []
     no_offset = [j.name for j in board.joints if j.name not in offsets]

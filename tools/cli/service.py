@@ -19,7 +19,7 @@ import shutil
 import subprocess
 from pathlib import Path
 
-from polypod.cli.common import write_atomic
+from polypod.boards.calibration import write_atomic
 
 DEPLOY = Path(__file__).resolve().parents[1] / "deploy"
 UNIT_NAME = "polypod.service"

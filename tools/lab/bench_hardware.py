@@ -69,7 +69,8 @@ def _per_tick_minimum(board) -> tuple[float, float]:
 def run(board_name: str) -> list[str]:
     from polypod.firmware.gait import Gait
     from polypod.hal.budget import max_rate_hz, worst_tick_ms
-    from polypod.hal.dynamixel import DynamixelJoints, joint_to_ticks
+    from polypod.hal.dynamixel import DynamixelJoints
+    from polypod.hal.dynamixel_table import joint_to_ticks
     DynamixelEmulator, servos_for_board = _emulator()
 
     base = boards.load_board(board_name)

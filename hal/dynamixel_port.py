@@ -1,0 +1,288 @@
+"""One Dynamixel bus: the serial port, and its transactions over dynamixel-sdk.
+
+A bus is a serial device path (USB adapter, UART, pseudo-terminal) and a baud. One
+port carries both protocols, one transaction at a time. Packets are built by the
+SDK; where its defaults are wrong for a fixed-rate loop it is steered (timeouts),
+and its known pitfalls are stepped around (hardware.md, "Pitfalls").
+dynamixel_sdk and serial are imported inside functions so the simulator runs on
+any machine.
+"""
+from __future__ import annotations
+
+import errno
+import os
+import select
+from pathlib import Path
+
+from polypod.hal.dynamixel_table import AX_BAD_READ, AX_BAD_WRITE, XL_ERRNUM_MASK
+from polypod.hal.interfaces import HalConfigError
+
+RETURN_DELAY_MAX_MS = 0.508  # register maximum 254 x 2 us: what an unconfigured servo may wait
+
+
+def latency_timer_path(device: str, sysfs_root: str = "/sys") -> Path | None:
+    """The FTDI latency timer file of a ttyUSB device, where the system exposes it."""
+    names = {os.path.basename(device), os.path.basename(os.path.realpath(device))}
+    for name in sorted(names):
+        path = Path(sysfs_root) / "bus" / "usb-serial" / "devices" / name / "latency_timer"
+        if name.startswith("ttyUSB") and path.is_file():
+            return path
+    return None
+
+
+def latency_timer_ms(device: str, sysfs_root: str = "/sys") -> int | None:
+    path = latency_timer_path(device, sysfs_root)
+    try:
+        return int(path.read_text().strip()) if path else None
+    except (OSError, ValueError):
+        return None
+
+
+_PORT_CLASS = None
+
+
+def _port_class():
+    """PortHandler whose packet timeouts come from the baud and the bus's latency
+    allowance, not the SDK's 2 x 16 ms + 2 ms, and which counts what it sends."""
+    global _PORT_CLASS
+    if _PORT_CLASS is None:
+        from dynamixel_sdk import PortHandler
+
+        class TimedPortHandler(PortHandler):
+            latency_ms = 1.0
+            return_delay_ms = RETURN_DELAY_MAX_MS   # until configure has set every return delay to 0
+            fixed_timeout_ms: float | None = None
+            bytes_written = 0
+            packets_written = 0
+
+            def setPacketTimeout(self, packet_length):
+                # packet_length = the reply's bytes; the request is of the same order, so
+                # twice the reply's wire time, plus the allowance for USB latency and scheduling
+                self.packet_start_time = self.getCurrentTime()
+                if self.fixed_timeout_ms is not None:
+                    self.packet_timeout = self.fixed_timeout_ms
+                else:
+                    self.packet_timeout = (2.0 * self.tx_time_per_byte * packet_length + self.return_delay_ms
+                                           + self.latency_ms)
+
+            def readPort(self, length):
+                # The SDK polls this in a tight loop until its deadline. Waiting in
+                # select() for the first byte instead frees the core (and the GIL)
+                # while the reply is on its way; the deadline is unchanged.
+                data = self.ser.read(length)
+                if not data and self.packet_timeout > 0:
+                    left_ms = self.packet_timeout - self.getTimeSinceStart()
+                    if left_ms > 0:
+                        select.select([self.ser.fileno()], [], [], min(left_ms, 100.0) / 1e3)
+                        data = self.ser.read(length)
+                return data
+
+            tx_only = False
+
+            def clearPort(self):
+                # the SDK flushes the input before every packet; a broadcast that waits
+                # for no reply has nothing to protect (the next read flushes anyway)
+                if not self.tx_only:
+                    self.ser.reset_input_buffer()
+
+            def writePort(self, packet):
+                n = self.ser.write(packet)
+                self.bytes_written += n or 0
+                self.packets_written += 1
+                return n
+
+        _PORT_CLASS = TimedPortHandler
+    return _PORT_CLASS
+
+
+def _needs_stuffing(seq) -> bool:
+    """True if FF FF FD occurs: the SDK 4.1.0 would send such a 2.0 packet unstuffed."""
+    return any(seq[i] == 0xFF and seq[i + 1] == 0xFF and seq[i + 2] == 0xFD for i in range(len(seq) - 2))
+
+
+def _le(value: int, size: int) -> list[int]:
+    return [(value >> (8 * k)) & 0xFF for k in range(size)]
+
+
+class DxlPort:
+    """One serial port carrying Protocol 1.0 and 2.0 transactions, one at a time."""
+
+    def __init__(self, port, device: str, baud: int, latency_ms: float):
+        from dynamixel_sdk import PacketHandler
+        self.port = port
+        self.device = device
+        self.baud = baud
+        self.latency_ms = latency_ms
+        self.ph = {1: PacketHandler(1.0), 2: PacketHandler(2.0)}
+        self.last_result = 0
+        self.last_error = 0
+
+    # ---- introspection for counters and benchmarks
+    @property
+    def bytes_written(self) -> int:
+        return self.port.bytes_written
+
+    @property
+    def packets_written(self) -> int:
+        return self.port.packets_written
+
+    def set_baud(self, baud: int) -> None:
+        if self.port.getCFlagBaud(baud) <= 0:
+            raise HalConfigError(f"{self.device}: dynamixel-sdk cannot set {baud} baud; use 57600, 115200, "
+                                 "1000000, 2000000, 3000000 or 4000000")
+        if not self.port.setBaudRate(baud):
+            raise HalConfigError(f"{self.device}: could not set {baud} baud")
+        self.baud = baud
+
+    def set_timeout_ms(self, ms: float | None) -> None:
+        """A fixed reply timeout (e.g. for a slow scan); None: from the baud and latency."""
+        self.port.fixed_timeout_ms = ms
+
+    def settle(self) -> None:
+        """After a failed transaction: let a late reply arrive, then drop it, so an
+        immediate retry cannot take it for its own answer."""
+        import time
+        time.sleep(max(0.002, 2e-3 * self.latency_ms))
+        self.port.clearPort()
+
+    def close(self) -> None:
+        try:
+            if self.port.is_open:
+                self.port.closePort()
+        except OSError:
+            pass
+
+    # ---- transactions
+    def ping(self, dxl_id: int, protocol: int) -> int | None:
+        """Model number, or None if nothing answered."""
+        try:
+            model, result, error = self.ph[protocol].ping(self.port, dxl_id)
+        except IndexError:
+            # a late reply to an earlier instruction of this ID taken as the answer: the
+            # SDK then indexes data that is not there. Treat it as no answer.
+            self.port.is_using = False
+            self.last_result, self.last_error = -1, 0
+            return None
+        self.last_result, self.last_error = result, error
+        return model if result == 0 else None
+
+    def broadcast_ping(self) -> dict[int, int]:
+        """Protocol 2.0: {id: model number} of every 2.0 servo at this baud."""
+        found, result = self.ph[2].broadcastPing(self.port)
+        self.last_result = result
+        return {i: v[0] for i, v in (found or {}).items()}
+
+    def read_status(self, dxl_id: int, protocol: int, addr: int, size: int) -> tuple[int | None, int | None]:
+        """(value, status error byte); (None, None) when no valid reply came back.
+
+        An error reply carries no data: 2.0 readTxRx then hands back the CRC as data
+        (hardware.md), so the value is trusted only when the error allows it."""
+        data, result, error = self.ph[protocol].readTxRx(self.port, dxl_id, addr, size)
+        self.last_result, self.last_error = result, error
+        if result != 0:
+            return None, None
+        bad = AX_BAD_READ if protocol == 1 else XL_ERRNUM_MASK
+        if error & bad or len(data) != size:
+            return None, error
+        return int.from_bytes(bytes(data), "little"), error
+
+    def read(self, dxl_id: int, protocol: int, addr: int, size: int) -> int | None:
+        return self.read_status(dxl_id, protocol, addr, size)[0]
+
+    def write_status(self, dxl_id: int, protocol: int, addr: int, size: int, value: int) -> int | None:
+        """Write with reply: the status error byte, or None if no reply came back."""
+        data = _le(value, size)
+        if protocol == 2 and _needs_stuffing([0x03, addr & 0xFF, addr >> 8, *data]):
+            raise ValueError(f"{self.device}: writing {value} to address {addr} of ID {dxl_id} needs byte "
+                             "stuffing, which dynamixel-sdk 4.1.0 drops; choose another value")
+        result, error = self.ph[protocol].writeTxRx(self.port, dxl_id, addr, size, data)
+        self.last_result, self.last_error = result, error
+        return error if result == 0 else None
+
+    def write(self, dxl_id: int, protocol: int, addr: int, size: int, value: int) -> bool:
+        error = self.write_status(dxl_id, protocol, addr, size, value)
+        bad = AX_BAD_WRITE if protocol == 1 else XL_ERRNUM_MASK
+        return error is not None and not error & bad
+
+    def sync_write(self, protocol: int, addr: int, size: int, params: list[int]) -> bool:
+        """One broadcast sync write of `params` ([id, data...] per servo); no reply."""
+        self.port.tx_only = True
+        try:
+            result = self.ph[protocol].syncWriteTxOnly(self.port, addr, size, params, len(params))
+        finally:
+            self.port.tx_only = False
+            self.port.is_using = False
+        self.last_result = result
+        return result == 0
+
+    def sync_read(self, addr: int, size: int, ids: list[int]) -> dict[int, tuple[int | None, int]]:
+        """Protocol 2.0: {id: (value or None, error)} for the IDs that answered.
+
+        The replies are taken one status packet at a time and matched by ID, so a
+        silent servo costs only itself (the SDK's GroupSyncRead stops at the first
+        missing reply and drops the error bytes)."""
+        from dynamixel_sdk.protocol2_packet_handler import PKT_ERROR, PKT_ID, PKT_LENGTH_H, PKT_LENGTH_L, PKT_PARAMETER0
+        ph, port = self.ph[2], self.port
+        out: dict[int, tuple[int | None, int]] = {}
+        result = ph.syncReadTx(port, addr, size, list(ids), len(ids), False)
+        self.last_result = result
+        if result != 0:
+            port.is_using = False
+            return out
+        wanted = set(ids)
+        for _ in ids:
+            # the port stays busy after syncReadTx until rxPacket: nothing else may go out here
+            pkt, result = ph.rxPacket(port, False)
+            if result != 0:
+                break
+            dxl_id, error = pkt[PKT_ID], pkt[PKT_ERROR]
+            if dxl_id not in wanted:
+                continue
+            n_data = (pkt[PKT_LENGTH_L] | pkt[PKT_LENGTH_H] << 8) - 4
+            if error & XL_ERRNUM_MASK or n_data != size:
+                out[dxl_id] = (None, error)
+            else:
+                out[dxl_id] = (int.from_bytes(bytes(pkt[PKT_PARAMETER0 + 1:PKT_PARAMETER0 + 1 + size]), "little"),
+                               error)
+        port.is_using = False
+        return out
+
+
+def open_port(device: str, baud: int, latency_ms: float, bus_name: str = "") -> DxlPort:
+    """Open a Dynamixel bus; misconfiguration is one HalConfigError line with the fix."""
+    import fcntl
+    import serial
+
+    where = f"bus {bus_name} " if bus_name else ""
+    key = f"buses.{bus_name}.device" if bus_name else "the bus device"
+    if not os.path.exists(device):
+        raise HalConfigError(f"{where}serial device {device} not found: plug in the adapter (ls /dev/ttyUSB* "
+                             f"/dev/serial/by-id) or set {key} in the board")
+    port = _port_class()(device)
+    port.latency_ms = latency_ms
+    if port.getCFlagBaud(baud) <= 0:
+        raise HalConfigError(f"{where}{device}: dynamixel-sdk cannot set {baud} baud; use 57600, 115200, "
+                             "1000000, 2000000, 3000000 or 4000000")
+    port.baudrate = baud
+    try:
+        port.openPort()
+    except (serial.SerialException, OSError) as e:
+        code = getattr(e, "errno", None)
+        if code == errno.EACCES or "Permission denied" in str(e):
+            raise HalConfigError(f"{where}permission denied on {device}: add yourself to the dialout group "
+                                 "(sudo usermod -aG dialout $USER, then log in again)") from None
+        if code == errno.EBUSY or "busy" in str(e).lower():
+            raise HalConfigError(f"{where}{device} is busy: another program holds it (find it with "
+                                 f"fuser -v {device}) and stop it") from None
+        if code == errno.ENOENT:
+            raise HalConfigError(f"{where}serial device {device} not found: plug in the adapter or set {key} "
+                                 "in the board") from None
+        raise HalConfigError(f"{where}cannot open {device}: {e}; check the device path") from None
+    try:
+        # pyserial does not lock: make a second polypod (or a calibration tool) fail cleanly
+        fcntl.flock(port.ser.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        port.closePort()
+        raise HalConfigError(f"{where}{device} is busy: another program holds it (find it with "
+                             f"fuser -v {device}) and stop it") from None
+    return DxlPort(port, device, baud, latency_ms)
