@@ -78,8 +78,12 @@ def smoothstep(x: float) -> float:
 class Firmware:
     def __init__(self, board, hal, controller: AmplitudeController | None = None, telemetry: Telemetry | None = None,
                  notifier=None, log: logging.Logger | None = None, gait: Gait | None = None, run_info: dict | None = None,
-                 stop_on_tracking: bool = True):
+                 stop_on_tracking: bool = True, probe=None):
         self.board, self.hal = board, hal
+        # probe(t_s, stance, reading, goals): called every walking tick after the goals are
+        # computed and before they are written, for studies that watch a run from outside
+        # (never on the robot's service path; None costs one comparison a tick)
+        self.probe = probe
         self.gait = gait or Gait(board)
         self.controller = controller or make_controller(board)
         self.telemetry = telemetry or Telemetry(None)
@@ -230,6 +234,8 @@ class Firmware:
             if reading.sensor_fault:
                 sensor_fault_in_window = True
             contact.add(stance, reading.states, (t_g % gait.period_s) / gait.period_s)
+            if self.probe is not None:
+                self.probe(t_g, stance, reading, goals)
             cyc.add(reading.counts, blend.target_rad, a_applied)
             win_sum, win_n = win_sum + a_applied, win_n + 1
             try:

@@ -94,6 +94,8 @@ class PhysicsSim(Hal):
         G = mj.mjtObj.mjOBJ_GEOM
         self._bellies = np.array([name(G, f"belly_{i}") for i in range(1, board.modules + 1)])
         self._lift_qadr = np.array([self.model.jnt_qposadr[name(J, f"lift_{leg.name}")] for leg in board.legs])
+        self._knee_qadr = np.array([self.model.jnt_qposadr[name(J, f"knee_{leg.name}")] for leg in board.legs])
+        self._toe_sites = np.array([name(mj.mjtObj.mjOBJ_SITE, f"toe_{leg.name}") for leg in board.legs])
         self._steps_per_s = 1.0 / self.params.timestep_s
         self._carry_s = 0.0
         p = self.params
@@ -178,6 +180,16 @@ class PhysicsSim(Hal):
         """MPR121-like filtered counts (~220 suspended, ~3 pressed home, linear between, seeded noise)."""
         full, read = self._full_load_n, self._sensor.read
         return [read(f, full) for f in self.data.sensordata[self._touch_adr].tolist()]
+
+    def legs_truth(self) -> dict[str, np.ndarray]:
+        """What the toe sensors cannot tell, per leg in board order (L1..LN, R1..RN), for
+        studies: `toe_m` (x, y, z of the toe's centre, terrain frame), `load_n` (the
+        touch sensor's normal load), `knee_fold_rad` (0 = straight), `lift_rad` (the leg's
+        rise off its stop), `toe_radius_m`."""
+        d = self.data
+        return {"toe_m": d.site_xpos[self._toe_sites].copy(), "load_n": d.sensordata[self._touch_adr].copy(),
+                "knee_fold_rad": d.qpos[self._knee_qadr].copy(), "lift_rad": d.qpos[self._lift_qadr].copy(),
+                "toe_radius_m": self.params.toe_radius_m}
 
     def odometry_m(self) -> tuple[float, float]:
         """Body centre: mean of the module centres (x along the initial heading, y to the left), metres,

@@ -199,3 +199,20 @@ def test_a_run_until_stopped_keeps_flat_memory_and_full_summary():
     assert res.cycles[-1]["faulty_legs"] == ["L1"] and res.cycles[-1]["gamma"] == pytest.approx(1.0, abs=0.02)
     assert 0.99 < res.summary["gamma_mean"] < 1.0
     assert res.summary["a_v_deg_mean"] == pytest.approx(10.0)
+
+
+def test_probe_sees_every_walking_tick_with_the_gait_of_its_time(board12):
+    # 1 cycle of 6 s at 100 Hz: ticks t = 0, 0.01, ..., 5.99 s walk (600); the tick at
+    # 6.00 s closes the cycle and ends the run before its goals are made
+    seen = []
+    hal = LoopbackHal(board12, ideal(board12))
+    fw = Firmware(board12, hal, OpenLoop(board12, math.radians(20.0)), log=quiet(),
+                  probe=lambda t, stance, reading, goals: seen.append((t, list(stance), list(goals))))
+    fw.run(1)
+    assert len(seen) == 600
+    g = Gait(board12)
+    for t, stance, goals in (seen[0], seen[137], seen[-1]):
+        want_goals, want_stance = g.targets(t, math.radians(20.0))
+        assert stance == want_stance
+        assert goals == pytest.approx(want_goals, abs=1e-12)
+    assert seen[137][0] == pytest.approx(1.37)

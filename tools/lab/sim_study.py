@@ -147,6 +147,23 @@ def tables(st: dict) -> list[str]:
     return lines
 
 
+def _cases(args, a_vs) -> int:
+    """`--cases TERRAIN`: stance contact in Model 2's four cases at each A_v (polypod.lab.contact_cases)."""
+    from polypod.lab.contact_cases import study as cases_study, table
+    from polypod.lab.trials import default_executor
+    executor = default_executor(args.workers)
+    try:
+        st = cases_study(args.board, args.cases, args.seeds, a_vs, args.cycles, executor=executor)
+    finally:
+        if executor is not None:
+            executor.shutdown()
+    print(f"# {args.board} on {args.cases}, open loop, {args.seeds} seeds x {args.cycles:g} cycles: stance samples "
+          f"by ground (lower/higher than the legs nearby stand on) and by the wave (lowering/lifting the leg)")
+    for line in table(st):
+        print(line)
+    return 0
+
+
 def handler(args) -> int:
     import sys
     try:
@@ -155,6 +172,8 @@ def handler(args) -> int:
         print("sim-study needs MuJoCo: pip install 'polypod[physics]'", file=sys.stderr)
         return 2
     a_vs = tuple(float(x) for x in args.a_v.split(",")) if args.a_v else A_V_DEG
+    if args.cases:
+        return _cases(args, a_vs)
     st = study(args.board, args.seeds, args.cycles, a_vs, args.workers)
     for line in tables(st):
         print(line)
@@ -169,6 +188,9 @@ def register(subparsers) -> None:
     p.add_argument("--cycles", type=float, default=3.0, help="gait cycles per trial (default 3)")
     p.add_argument("--a-v", default="", help="comma-separated A_v in degrees (default 0,20,40)")
     p.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
+    p.add_argument("--cases", metavar="TERRAIN", default="",
+                   help="instead of the study: where contact is lost on TERRAIN (e.g. rugose:0.32), stance samples "
+                        "split into Model 2's four cases (ground lower/higher x wave lowering/lifting) at each A_v")
     p.set_defaults(func=handler)
 
 

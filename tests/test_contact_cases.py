@@ -1,0 +1,49 @@
+"""The four-case split of stance contact (Model 2's cases) and the simulator truth it reads."""
+import math
+
+import numpy as np
+import pytest
+
+from polypod.boards import load_board
+from polypod.lab.contact_cases import AIR_GAP_M, classify
+
+
+def test_classify_by_hand():
+    #            step down ............  step up ..............
+    dh = np.array([-0.02, -0.01, 0.0, -0.03, 0.01, 0.02, 0.04, 0.005])
+    lowers = np.array([1, 1, 1, 0, 1, 0, 0, 0], dtype=bool)
+    contact = np.array([1, 0, 0, 1, 0, 1, 0, 0], dtype=bool)
+    gap = np.array([0.0, 0.01, 0.001, 0.0, 0.02, 0.0, 0.0, 0.004])
+    fold = np.array([0.0, 0.0, 0.3, 0.0, 0.0, 0.5, 0.4, 0.0])
+    rows = {r["case"]: r for r in classify({"dh_m": dh, "lowers": lowers, "contact": contact, "gap_m": gap,
+                                            "fold_rad": fold})}
+    down_low = rows["lower ground, wave lowers"]       # samples 0, 1, 2 (dh = 0 counts as lower)
+    assert (down_low["samples"], down_low["share"]) == (3, 3 / 8)
+    assert down_low["contact"] == pytest.approx(1 / 3)
+    assert down_low["lost_in_air"] == pytest.approx(1 / 2)     # sample 1 in the air, sample 2 at 1 mm
+    assert down_low["lost_folded"] == pytest.approx(1 / 2)     # sample 2 folded (0.3 rad > 10 deg)
+    assert down_low["kept_folded"] == 0.0
+    assert rows["lower ground, wave lifts"]["contact"] == 1.0   # sample 3
+    assert math.isnan(rows["lower ground, wave lifts"]["lost_in_air"])
+    up_low = rows["higher ground, wave lowers"]        # sample 4: lost in the air
+    assert (up_low["samples"], up_low["contact"], up_low["lost_in_air"]) == (1, 0.0, 1.0)
+    up_lift = rows["higher ground, wave lifts"]        # samples 5, 6, 7
+    assert up_lift["contact"] == pytest.approx(1 / 3)
+    assert up_lift["lost_in_air"] == pytest.approx(1 / 2)      # 7 (4 mm > 3 mm); 6 touches, folded
+    assert up_lift["lost_folded"] == pytest.approx(1 / 2)
+    assert up_lift["kept_folded"] == 1.0
+    assert AIR_GAP_M == 0.003
+
+
+def test_physics_truth_standing_on_flat_ground():
+    from polypod.sim.physics import PhysicsSim
+    sim = PhysicsSim(load_board("centipede8"), terrain="flat")
+    truth = sim.legs_truth()
+    gap = truth["toe_m"][:, 2] - truth["toe_radius_m"]
+    assert truth["toe_m"].shape == (8, 3)
+    assert np.all(np.abs(gap) < 0.002)                  # every toe on the ground (a 1 mm soft contact)
+    assert np.all(truth["knee_fold_rad"] < math.radians(5))
+    # the robot's weight stands on its toes and belly: the toes carry a share of it, none pulls
+    assert np.all(truth["load_n"] >= 0.0) and truth["load_n"].sum() > 1.0
+    left_y = truth["toe_m"][:4, 1]
+    assert np.all(left_y > 0) and np.all(truth["toe_m"][4:, 1] < 0)   # L1..L4 on the left (+y)
