@@ -1,2 +1,2 @@
 """polypod firmware: gait, contact ratio, controllers, the fixed-rate loop, telemetry
-and the paper's probabilistic models. Imports only `boards` and the `hal` interfaces."""
+and Model 2 of the paper (the `model` controller's). Imports only `boards` and the `hal` interfaces."""

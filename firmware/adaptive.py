@@ -1,6 +1,6 @@
-"""Two amplitude controllers beyond the paper, registered on import as `model` and `seek`.
+"""Two amplitude controllers beyond the paper: the modes `model` and `seek`.
 
-- `model` trusts Model 2 (firmware.models): the sensed gamma at the A_v in force
+- `model` trusts Model 2 (firmware.contact_model): the sensed gamma at the A_v in force
   gives the rugosity R_g (Model 2 inverted), and the next A_v is the one Model 2
   says maximises gamma at that R_g. Model 1's speed band rises with gamma, so this
   also maximises the predicted speed. It is as good as Model 2 is for the robot.
@@ -17,8 +17,8 @@ import math
 
 import numpy as np
 
-from polypod.firmware.controllers import CONTROLLERS, AmplitudeController
-from polypod.firmware.models import ContactModel
+from polypod.firmware.amplitude import AmplitudeController
+from polypod.firmware.contact_model import ContactModel
 
 MODEL_MAX_STEP_RAD = math.radians(10.0)   # per update: a fifth of the 0..50 deg range, so a
 #                                           terrain change is followed within a few cycles and
@@ -41,9 +41,9 @@ class ModelController(AmplitudeController):
     def __init__(self, board, max_step_rad: float = MODEL_MAX_STEP_RAD, model: ContactModel | None = None):
         super().__init__(board)
         self.model = model or ContactModel(board)
-        self.max_step = max_step_rad
-        n = max(1, int(round((self.a_max - self.a_min) / MODEL_GRID_STEP_RAD)))
-        self.candidates = np.linspace(self.a_min, self.a_max, n + 1)
+        self.max_step_rad = max_step_rad
+        n = max(1, int(round((self.a_max_rad - self.a_min_rad) / MODEL_GRID_STEP_RAD)))
+        self.candidates_rad = np.linspace(self.a_min_rad, self.a_max_rad, n + 1)
         self.r_g_estimate: float | None = None     # for telemetry
         self.target_rad: float | None = None
 
@@ -51,8 +51,8 @@ class ModelController(AmplitudeController):
         if gamma is None:
             return a_v_rad
         self.r_g_estimate = float(self.model.invert(gamma, a_v_rad))
-        self.target_rad = float(self.model.best_a_v(self.r_g_estimate, self.candidates)[0])
-        step = min(self.max_step, max(-self.max_step, self.target_rad - a_v_rad))
+        self.target_rad = float(self.model.best_a_v(self.r_g_estimate, self.candidates_rad)[0])
+        step = min(self.max_step_rad, max(-self.max_step_rad, self.target_rad - a_v_rad))
         return self.clip(a_v_rad + step)
 
 
@@ -77,8 +77,8 @@ class SeekController(AmplitudeController):
         super().__init__(board)
         if not dither_rad > 0 or hold_updates < 1 or not 0 < step_min_rad <= step_rad <= step_max_rad:
             raise ValueError("seek: need dither > 0, hold >= 1 and 0 < step_min <= step <= step_max")
-        self.dither, self.step = dither_rad, step_rad
-        self.step_min, self.step_max = step_min_rad, step_max_rad
+        self.dither_rad, self.step_rad = dither_rad, step_rad
+        self.step_min_rad, self.step_max_rad = step_min_rad, step_max_rad
         self.hold, self.deadband = hold_updates, deadband
         self.centre_rad = self.clip(self.start_rad)
         self._plus = True             # the probe in force is centre + dither
@@ -87,7 +87,7 @@ class SeekController(AmplitudeController):
         self._last_sign = 0
 
     def _probe(self, plus: bool) -> float:
-        return self.clip(self.centre_rad + (self.dither if plus else -self.dither))
+        return self.clip(self.centre_rad + (self.dither_rad if plus else -self.dither_rad))
 
     def initial_rad(self) -> float:
         return self._probe(True)
@@ -108,14 +108,11 @@ class SeekController(AmplitudeController):
         if abs(diff) > self.deadband and a_plus > a_minus:
             sign = 1 if diff > 0 else -1
             if self._last_sign and sign != self._last_sign:
-                self.step = max(self.step_min, 0.5 * self.step)
+                self.step_rad = max(self.step_min_rad, 0.5 * self.step_rad)
             elif self._last_sign:
-                self.step = min(self.step_max, SEEK_GROWTH * self.step)
+                self.step_rad = min(self.step_max_rad, SEEK_GROWTH * self.step_rad)
             self._last_sign = sign
-            self.centre_rad = self.clip(self.centre_rad + sign * self.step)
+            self.centre_rad = self.clip(self.centre_rad + sign * self.step_rad)
         self._plus = True
         return self._probe(True)
 
-
-CONTROLLERS["model"] = ModelController
-CONTROLLERS["seek"] = SeekController

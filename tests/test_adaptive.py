@@ -17,7 +17,8 @@ def board():
     return boards.load_board("centipede12")
 
 
-def test_modes_register_and_build(board):
+def test_the_controller_table_has_exactly_the_boards_modes(board):
+    assert tuple(CONTROLLERS) == boards.CONTROLLER_MODES
     assert CONTROLLERS["model"] is ModelController and CONTROLLERS["seek"] is SeekController
     assert isinstance(make_controller(board, "model"), ModelController)
     assert isinstance(make_controller(board, "seek"), SeekController)
@@ -40,7 +41,7 @@ def test_model_raises_on_rough_ground_and_lowers_back_on_flat(board):
     assert history[0] > 0.0 and history[1] > history[0]
     assert c.r_g_estimate == pytest.approx(0.32, abs=1e-6)
     # Model 2 predicts the best gamma at R_g 0.32 is at the cap for this board
-    best, _ = m.best_a_v(0.32, c.candidates)
+    best, _ = m.best_a_v(0.32, c.candidates_rad)
     assert c.target_rad == pytest.approx(float(best))
     high = a
     for _ in range(2):                                # flat again: gamma back to the flat value at this A_v
@@ -69,7 +70,7 @@ def _run_seek(board, curve, updates=40):
     centres, probes = [], []
     for _ in range(updates):
         a = c.update(curve(a), a)
-        assert c.a_min - 1e-12 <= a <= c.a_max + 1e-12
+        assert c.a_min_rad - 1e-12 <= a <= c.a_max_rad + 1e-12
         centres.append(c.centre_rad)
         probes.append(a)
     return centres, probes

@@ -1,7 +1,7 @@
 """Model 2 (gamma from R_g and A_v), Model 1 (speed band from gamma) and `polypod model`.
 
 Expected values are computed here by hand from the equations in NOTES.md with
-math.erfc, with the readings documented in firmware/models.py ([R1]..[R11]).
+math.erfc, with the readings documented in firmware/speed_model.py ([R1]..[R11]).
 """
 from __future__ import annotations
 
@@ -13,7 +13,8 @@ import numpy as np
 import pytest
 
 from polypod import boards
-from polypod.firmware import models
+from polypod.firmware import contact_model
+from polypod.lab import bench_models, speed_model
 from polypod.firmware.gait import leg_angle
 from polypod.cli import model as model_cmd
 
@@ -25,20 +26,20 @@ def board():
 
 @pytest.fixture(scope="module")
 def model(board):
-    return models.ContactModel(board)
+    return contact_model.ContactModel(board)
 
 
 def test_erfc_matches_math_erfc_to_its_stated_accuracy():
     x = np.linspace(-3.0, 8.0, 4001)
     ref = np.array([math.erfc(v) for v in x])
-    assert np.max(np.abs(models.erfc(x) - ref) / ref) < 1.2e-7
+    assert np.max(np.abs(contact_model.erfc(x) - ref) / ref) < 1.2e-7
 
 
 def test_vectorised_leg_angle_is_the_gait_one(board):
     g = board.gait
     ph = np.linspace(0.0, 2 * math.pi, 97, endpoint=False)
     want = [leg_angle(p, g.duty_factor, g.leg_amplitude_rad) for p in ph]
-    assert np.allclose(models.leg_angle_np(ph, g.duty_factor, g.leg_amplitude_rad), want, atol=1e-15)
+    assert np.allclose(speed_model.leg_angle_np(ph, g.duty_factor, g.leg_amplitude_rad), want, atol=1e-15)
 
 
 # ---------------------------------------------------------------- Model 2
@@ -73,7 +74,7 @@ def test_model2_with_the_vertical_wave_one_sample_by_hand(board):
     sin Theta (= h_l2 here, so dh' = h_l2), and theta_v = A_v cos(2 (pi/2 + coord)) with
     coord = (1/6 + 1/2) pi: cos(7 pi / 3) = 1/2, so theta_v = A_v / 2 (lowering)."""
     geo = board.geometry
-    m1 = models.ContactModel(board, samples=1)
+    m1 = contact_model.ContactModel(board, samples=1)
     a_v, r_g = math.radians(40.0), 0.17
     th = a_v / 2
     sigma = 0.15 * r_g
@@ -84,7 +85,7 @@ def test_model2_with_the_vertical_wave_one_sample_by_hand(board):
     want = 1 - 0.5 * math.erfc(h_r / (sigma * math.sqrt(2))) - 0.5 * math.erfc(up / (sigma * math.sqrt(2)))
     assert float(m1.gamma(r_g, a_v)) == pytest.approx(want, rel=3e-7)
     # the board's vertical_phase enters: 180 deg flips theta_v to -A_v / 2 (lifting)
-    flipped = models.ContactModel(boards.load_board("centipede12", ["gait.vertical_phase_deg=180"]), samples=1)
+    flipped = contact_model.ContactModel(boards.load_board("centipede12", ["gait.vertical_phase_deg=180"]), samples=1)
     h_r = -geo.d_l_m * math.sin(th) + geo.h_l_m * math.cos(th)
     assert h_r < 0          # lifted above the stance plane: every drop, however small, is lost
     up = dh + geo.d_l_m * math.sin(th)
@@ -105,8 +106,8 @@ def test_flat_ground_counts_the_samples_the_wave_lifts_or_presses(board):
     geo = board.geometry
     assert -geo.d_l_m * math.sin(math.radians(25)) + geo.h_l_m * math.cos(math.radians(25)) < 0
     a_v = math.radians(50.0)
-    assert float(models.ContactModel(board, samples=1).gamma(0.0, a_v)) == 1.0
-    lifted = models.ContactModel(boards.load_board("centipede12", ["gait.vertical_phase_deg=180"]), samples=1)
+    assert float(contact_model.ContactModel(board, samples=1).gamma(0.0, a_v)) == 1.0
+    lifted = contact_model.ContactModel(boards.load_board("centipede12", ["gait.vertical_phase_deg=180"]), samples=1)
     c = lifted.predict(0.0, a_v)
     assert float(c.gamma) == 0.5 and float(c.gamma_flat) == 0.5 and float(c.p_e) == 0.0
     assert float(c.p_e_printed) == pytest.approx(0.5 / 0.5)    # the printed form is not 0 on flat ground
@@ -142,7 +143,7 @@ def test_inverting_model2_returns_the_rugosity_it_was_given(model):
     got = model.invert(model.gamma(r_g, a_v), a_v)
     assert np.allclose(got, np.broadcast_to(r_g, got.shape), atol=1e-6)
     assert float(model.invert(1.0, 0.0)) == pytest.approx(0.0, abs=1e-6)
-    assert float(model.invert(0.0, 0.0)) == pytest.approx(models.R_G_MAX, abs=1e-6)
+    assert float(model.invert(0.0, 0.0)) == pytest.approx(contact_model.R_G_MAX, abs=1e-6)
 
 
 def test_negative_rugosity_is_refused(model):
@@ -159,12 +160,12 @@ def test_three_bin_band_by_hand():
     """F' + 1 = sum Pr w (1 + cos beta): per unit of contact weight bin 0 gives 2,
     bin 90 deg gives 1, bin 180 deg gives 0."""
     gam = np.array([0.0, 0.25, 0.5, 0.75, 1.0])
-    lo, hi = models.friction_band(BETA3, PR3, gam)
+    lo, hi = speed_model.friction_band(BETA3, PR3, gam)
     # top edge fills 0 deg first (0.25), then 90 deg; bottom fills 180 deg first, then 90 deg
     want_hi = [-1.0, 0.25 * 2 - 1, 0.25 * 2 + 0.25 * 1 - 1, 0.25 * 2 + 0.5 * 1 - 1, 0.0]
     want_lo = [-1.0, 0.25 * 0 - 1, 0.25 * 0 + 0.25 * 1 - 1, 0.25 * 0 + 0.5 * 1 - 1, 0.0]
     assert np.allclose(hi, want_hi, atol=1e-12) and np.allclose(lo, want_lo, atol=1e-12)
-    band = models.speed_band(BETA3, PR3, gam, k=0.8)
+    band = speed_model.speed_band(BETA3, PR3, gam, k=0.8)
     assert np.allclose(band.speed_high, 1 + 0.8 * np.array(want_hi), atol=1e-12)
     assert np.allclose(band.speed_low, 1 + 0.8 * np.array(want_lo), atol=1e-12)
     assert np.allclose(band.fit_high, 1.065 * (np.array(want_hi) + 1), atol=1e-12)
@@ -173,7 +174,7 @@ def test_three_bin_band_by_hand():
 
 def test_three_bin_band_off_steady_state_and_unnormalised():
     beta, pr = np.radians([0.0, 60.0, 120.0]), np.array([2.0, 3.0, 5.0])     # Pr 0.2, 0.3, 0.5
-    lo, hi = models.friction_band(beta, pr, np.array([0.4, 1.0]))
+    lo, hi = speed_model.friction_band(beta, pr, np.array([0.4, 1.0]))
     # values per unit weight: 1 + cos = 2, 1.5, 0.5
     assert hi[0] == pytest.approx(0.2 * 2 + 0.2 * 1.5 - 1, abs=1e-12)
     assert lo[0] == pytest.approx(0.4 * 0.5 - 1, abs=1e-12)
@@ -182,7 +183,7 @@ def test_three_bin_band_off_steady_state_and_unnormalised():
 
 def test_band_ends_are_the_point_1_and_max_0_1_minus_k():
     for k in (0.4, 1.0, 1.6):
-        band = models.speed_band(BETA3, PR3, np.array([0.0, 1.0]), k)
+        band = speed_model.speed_band(BETA3, PR3, np.array([0.0, 1.0]), k)
         assert band.speed_low[1] == pytest.approx(1.0, abs=1e-12) == band.speed_high[1]
         assert band.speed_low[0] == pytest.approx(max(0.0, 1 - k), abs=1e-12) == band.speed_high[0]
 
@@ -196,19 +197,19 @@ def test_band_holds_every_consistent_weighting():
         w = rng.uniform(0, 1, 7)
         gamma = float(pr @ w)
         f = float(np.sum(pr * (w * np.cos(beta) - (1 - w))))
-        lo, hi = models.friction_band(beta, pr, gamma)
+        lo, hi = speed_model.friction_band(beta, pr, gamma)
         assert lo - 1e-12 <= f <= hi + 1e-12
 
 
 def test_k_from_lateral_speed_by_hand():
     # v_x = v_open everywhere: sin(atan(1)) = 1/sqrt 2 over a stance of pi
-    assert models.k_from_lateral_speed(0.03, np.full(50, 0.03)) == pytest.approx(math.sqrt(2) / math.pi)
+    assert speed_model.k_from_lateral_speed(0.03, np.full(50, 0.03)) == pytest.approx(math.sqrt(2) / math.pi)
     # no lateral speed: sin(atan(inf)) = 1
-    assert models.k_from_lateral_speed(0.03, np.zeros(50)) == pytest.approx(1 / math.pi)
+    assert speed_model.k_from_lateral_speed(0.03, np.zeros(50)) == pytest.approx(1 / math.pi)
 
 
 def test_k_from_geometry_falls_as_v_open_rises(board):
-    ks = [models.k_from_geometry(board, v) for v in (0.01, 0.03, 0.1)]
+    ks = [speed_model.k_from_geometry(board, v) for v in (0.01, 0.03, 0.1)]
     assert all(math.isfinite(k) and k > 1 / math.pi for k in ks)
     assert ks[0] > ks[1] > ks[2]
 
@@ -216,18 +217,18 @@ def test_k_from_geometry_falls_as_v_open_rises(board):
 def test_slip_angles_from_trajectories_by_hand():
     t = np.arange(4.0)[:, None]
     back = np.concatenate([0 * t, -0.01 * t], axis=1)           # heading +y, toe slips backward
-    assert np.allclose(models.slip_angles_from_trajectories(back, math.pi / 2), 0.0)
+    assert np.allclose(speed_model.slip_angles_from_trajectories(back, math.pi / 2), 0.0)
     right = np.concatenate([0.01 * t, 0 * t], axis=1)           # slips right: friction to the left
-    assert np.allclose(models.slip_angles_from_trajectories(right, math.pi / 2), math.pi / 2)
+    assert np.allclose(speed_model.slip_angles_from_trajectories(right, math.pi / 2), math.pi / 2)
     fwd_x = np.concatenate([0.01 * t, 0 * t], axis=1)           # heading +x, slips forward: pure drag
-    assert np.allclose(np.abs(models.slip_angles_from_trajectories(fwd_x, 0.0)), math.pi)
+    assert np.allclose(np.abs(speed_model.slip_angles_from_trajectories(fwd_x, 0.0)), math.pi)
     stance = np.array([True, True, False, True])                # only the step 0 -> 1 has both ends down
-    assert models.slip_angles_from_trajectories(back, math.pi / 2, stance).shape == (1,)
+    assert speed_model.slip_angles_from_trajectories(back, math.pi / 2, stance).shape == (1,)
 
 
 def test_slip_distribution_keeps_the_mean_cosine():
     a = np.radians([10.0, 20.0, -100.0, 170.0, 175.0])
-    beta, pr = models.slip_distribution(a, bins=36)
+    beta, pr = speed_model.slip_distribution(a, bins=36)
     assert pr.sum() == pytest.approx(1.0)
     assert np.sum(pr * np.cos(beta)) == pytest.approx(np.mean(np.cos(a)), abs=1e-12)
     k = np.argmax(pr)                                            # the 10..20 deg bin: two samples
@@ -235,11 +236,11 @@ def test_slip_distribution_keeps_the_mean_cosine():
 
 
 def test_default_slip_distribution_is_a_steady_state(board):
-    beta, pr, v_open = models.flat_ground_slip(board)
+    beta, pr, v_open = speed_model.flat_ground_slip(board)
     assert v_open > 0 and pr.sum() == pytest.approx(1.0)
     assert abs(np.sum(pr * np.cos(beta))) < 1e-9
-    k = models.k_from_geometry(board, v_open)
-    band = models.speed_band(beta, pr, np.array([0.0, 1.0]), k)
+    k = speed_model.k_from_geometry(board, v_open)
+    band = speed_model.speed_band(beta, pr, np.array([0.0, 1.0]), k)
     assert band.speed_low[1] == pytest.approx(1.0, abs=1e-8) == band.speed_high[1]
     assert band.speed_low[0] == pytest.approx(max(0.0, 1 - k), abs=1e-12)
 
@@ -247,14 +248,14 @@ def test_default_slip_distribution_is_a_steady_state(board):
 def test_load_slip_angles_file(tmp_path):
     f = tmp_path / "slip.csv"
     f.write_text("# slip angles, degrees\n0\n\n90,\n-180\n")
-    assert np.allclose(models.load_slip_angles_deg(f), np.radians([0.0, 90.0, -180.0]))
+    assert np.allclose(speed_model.load_slip_angles_deg(f), np.radians([0.0, 90.0, -180.0]))
     f.write_text("0\nten\n")
     with pytest.raises(ValueError, match=":2:"):
-        models.load_slip_angles_deg(f)
+        speed_model.load_slip_angles_deg(f)
 
 
 def test_bench_prints_figures():
-    lines = models.bench()
+    lines = bench_models.bench()
     assert lines and all(isinstance(s, str) and "ms" in s for s in lines)
 
 

@@ -1,4 +1,4 @@
-"""`polypod model`: the paper's probabilistic models for a board (firmware.models).
+"""`polypod model`: the paper's probabilistic models for a board (Model 2: firmware.contact_model; Model 1: lab.speed_model).
 
     polypod model gamma --board B --rg 0,0.17,0.32 --a-v-deg 0,10,20,30,40,50 [--json]
         Model 2: gamma, P_loss (step down / step up) and P_e over R_g x A_v.
@@ -7,7 +7,7 @@
         paper's printed fit 1.065 (F'/(mu F_w) + 1) over the same band.
 
 Without --slip-file the slip-angle distribution is the default of
-`firmware.models.flat_ground_slip`: the slip direction of every toe at every sample
+`lab.speed_model.flat_ground_slip`: the slip direction of every toe at every sample
 of its ideal stance over one flat-ground cycle of the board's gait, at the
 kinematic steady-state speed (mean cos beta = 0). The CSV holds one slip angle in
 degrees per line (`#` comments and blank lines skipped). Without --k, k comes from
@@ -24,7 +24,8 @@ import sys
 import numpy as np
 
 from polypod import boards
-from polypod.firmware import models
+from polypod.firmware.contact_model import ContactModel
+from polypod.lab import speed_model
 from polypod.cli.common import add_board_options
 
 EXIT_USAGE = 2
@@ -79,7 +80,7 @@ def _gamma(board, args) -> int:
         raise ValueError("--rg: rugosity must be >= 0")
     if args.samples < 1:
         raise ValueError("--samples must be >= 1")
-    model = models.ContactModel(board, samples=args.samples)
+    model = ContactModel(board, samples=args.samples)
     r_g = np.asarray(args.rg)
     a_v = np.radians(args.a_v_deg)
     c = model.grid(r_g, a_v)
@@ -111,10 +112,10 @@ def _speed(board, args) -> int:
         raise ValueError("--bins must be >= 1")
     v_geo = None
     if args.slip_file:
-        beta, pr = models.slip_distribution(models.load_slip_angles_deg(args.slip_file), args.bins)
+        beta, pr = speed_model.slip_distribution(speed_model.load_slip_angles_deg(args.slip_file), args.bins)
         source = f"{args.slip_file} ({args.bins} bins)"
     else:
-        beta, pr, v_geo = models.flat_ground_slip(board, args.bins)
+        beta, pr, v_geo = speed_model.flat_ground_slip(board, args.bins)
         source = f"gait geometry, ideal flat-ground stance ({args.bins} bins)"
     if args.k is not None:
         if not (math.isfinite(args.k) and args.k > 0):
@@ -126,12 +127,12 @@ def _speed(board, args) -> int:
                 raise ValueError("--v-open-blc must be a speed > 0")
             v_open, how = args.v_open_blc * board.body_length_m / board.gait.period_s, "given"
         else:
-            v_open = v_geo if v_geo is not None else models.flat_ground(board).v_open_m_s
+            v_open = v_geo if v_geo is not None else speed_model.flat_ground(board).v_open_m_s
             how = "kinematic steady state"
-        k = models.k_from_geometry(board, v_open)
+        k = speed_model.k_from_geometry(board, v_open)
         k_source = f"from geometry at v_open = {v_open:.4f} m/s = " \
                    f"{v_open * board.gait.period_s / board.body_length_m:.3f} BLC ({how})"
-    band = models.speed_band(beta, pr, np.asarray(args.gamma), k)
+    band = speed_model.speed_band(beta, pr, np.asarray(args.gamma), k)
     thrust = float(np.sum(pr * np.cos(beta)))
     rows = [{"gamma": float(band.gamma[i]), "friction_low": float(band.friction_low[i]),
              "friction_high": float(band.friction_high[i]), "speed_low": float(band.speed_low[i]),

@@ -15,7 +15,7 @@ import time
 from polypod import boards
 
 EXTRA_BENCHES = (  # (title, "module:function"); each function(board_name) -> list[str]
-    ("models", "polypod.firmware.models:bench"),
+    ("models", "polypod.lab.bench_models:bench"),
     ("hardware", "polypod.lab.bench_hardware:run"),
     ("physics", "polypod.lab.sim_study:bench"),
 )

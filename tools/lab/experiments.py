@@ -187,7 +187,7 @@ def measured_slip(board, seed: int = 1, cycles: int = 4):
     flat ground at A_v = 0, as the paper measured its robot's by motion capture: the
     toes' ground-truth positions while touching, after one cycle to reach steady state."""
     from polypod.firmware.controllers import make_controller
-    from polypod.firmware.models import slip_angles_from_trajectories, slip_distribution
+    from polypod.lab.speed_model import slip_angles_from_trajectories, slip_distribution
     from polypod.firmware.runtime import Firmware
     from polypod.sim.kinematic import KinematicSim
 
@@ -225,7 +225,8 @@ def model_vs_sim(args):
     import numpy as np
 
     from polypod import boards
-    from polypod.firmware.models import ContactModel, k_from_geometry, speed_band
+    from polypod.firmware.contact_model import ContactModel
+    from polypod.lab.speed_model import k_from_geometry, speed_band
     conds = []
     grid_rg = (0.0, 0.08, 0.17, 0.25, 0.32)
     for legs in _legs(args):
