@@ -3,6 +3,7 @@ real motors is always explicit."""
 from __future__ import annotations
 
 import json
+import math
 import os
 import signal
 import sys
@@ -31,6 +32,8 @@ def register(sub) -> None:
     p.add_argument("--stall", choices=("stop", "count"), default="stop",
                    help="a joint jammed off its path: stop safely (default, always on hardware) or, in a "
                         "simulator, count it and walk on as the experiments do")
+    from polypod import video
+    video.add_options(p)
     p.add_argument("--json", action="store_true", help="print one JSON object (cycles, summary) instead of lines")
     p.add_argument("--log-level", default="info", choices=("debug", "info", "warning", "error"))
     p.set_defaults(func=run)
@@ -62,6 +65,7 @@ def _notifier():
 
 
 def run(args) -> int:
+    from polypod import video
     from polypod.firmware.controllers import make_controller
     from polypod.firmware.runtime import Firmware
     from polypod.firmware.telemetry import Telemetry
@@ -75,15 +79,20 @@ def run(args) -> int:
         raise ValueError("--cycles must be >= 0 (0 = until stopped)")
     log = setup_logging(args.log_level, cycles_to_stderr=args.json)
     controller = make_controller(board, args.controller)
+    video.prepare(args)
     hal = build(args, board)
     info = {"backend": "hardware" if args.hardware else args.sim, "terrain": terrain_spec(args),
             "seed": None if args.hardware else args.seed, "argv": sys.argv[1:]}
-    fw = Firmware(board, hal, controller, Telemetry(args.telemetry), _notifier(), log, run_info=info,
+    recorder, telemetry = video.start(args, hal, Telemetry(args.telemetry), math.degrees(controller.initial_rad()))
+    fw = Firmware(board, hal, controller, telemetry, _notifier(), log, run_info=info,
                   stop_on_tracking=args.stall == "stop")
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda signum, frame: fw.request_stop(signal.Signals(signum).name))
     t_start = time.time()
     result = fw.run(args.cycles or None)
+    if recorder is not None:
+        for path in recorder.close():
+            log.info("wrote %s", path)
     if args.json:
         cycles = [{k: c[k] for k in ("cycle", "gamma", "a_v_deg", "a_v_next_deg", "displacement_bl", "per_leg",
                                      "faulty_legs")} for c in result.cycles]

@@ -1,0 +1,371 @@
+"""Video of a simulated walk (`polypod run --video FILE`, `--snapshot PNG`).
+
+Frames are taken from outside the firmware, so a run with a video gives exactly the
+telemetry of a run without: the recorder wraps the HAL's clock (a frame is drawn when
+the simulated time crosses the next frame time: frames at the video's rate, never at
+every physics step), its contacts (it keeps the reading the firmware got, to colour
+each toe by its sensed state; it never reads a sensor itself) and the telemetry (the
+caption's cycle, gamma and A_v come from the cycle records).
+
+Physics simulator: MuJoCo's own offscreen renderer (EGL or OSMesa, chosen by
+MUJOCO_GL), a camera following the robot from the side and above, terrain blocks
+shaded by height. Kinematic simulator: a 2D animation (top view and side view) drawn
+with matplotlib from the simulator's own poses. Encoding: imageio with its ffmpeg
+package (`pip install 'polypod[video]'`). Everything optional is imported here,
+inside functions.
+"""
+from __future__ import annotations
+
+import math
+import os
+
+from polypod.hal.interfaces import CONTACT, NO_CONTACT
+
+VIDEO_HINT = "video needs imageio and its ffmpeg package: pip install 'polypod[video]'"
+GL_HINT = ("offscreen rendering failed ({err}); install EGL (Debian: apt-get install libegl1 libegl-mesa0 "
+           "libgl1-mesa-dri libopengl0) and set MUJOCO_GL=egl, or OSMesa (libosmesa6) with MUJOCO_GL=osmesa")
+TOE_RGBA = {CONTACT: (0.1, 0.8, 0.2, 1.0), NO_CONTACT: (0.9, 0.15, 0.1, 1.0)}
+UNKNOWN_RGBA = (0.6, 0.6, 0.6, 1.0)
+
+
+def parse_size(text: str) -> tuple[int, int]:
+    """'640x360' -> (640, 360); even numbers (the H.264 encoder's 4:2:0 chroma needs them)."""
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise ValueError(f"--video-size {text!r}: give WIDTHxHEIGHT, e.g. 640x360") from None
+    if not (16 <= w <= 4096 and 16 <= h <= 4096) or w % 2 or h % 2:
+        raise ValueError(f"--video-size {text!r}: width and height must be even, 16..4096")
+    return w, h
+
+
+class _ClockTap:
+    def __init__(self, clock, recorder: "Recorder"):
+        self._clock, self._rec = clock, recorder
+
+    def now_s(self) -> float:
+        return self._clock.now_s()
+
+    def sleep_until(self, deadline_s: float) -> None:
+        self._clock.sleep_until(deadline_s)
+        self._rec.tick(self._clock.now_s())
+
+    def __getattr__(self, name):          # spend(), realtime, ...
+        return getattr(self._clock, name)
+
+
+class _ContactsTap:
+    def __init__(self, contacts, recorder: "Recorder"):
+        self._contacts, self._rec = contacts, recorder
+
+    def read(self):
+        reading = self._contacts.read()
+        self._rec.states = reading.states
+        return reading
+
+    def __getattr__(self, name):
+        return getattr(self._contacts, name)
+
+
+class _TelemetryTap:
+    def __init__(self, telemetry, recorder: "Recorder"):
+        self._tel, self._rec = telemetry, recorder
+
+    def write(self, kind: str, record: dict) -> None:
+        self._tel.write(kind, record)
+        if kind == "cycle":
+            self._rec.cycle_done(record)
+
+    def close(self) -> None:
+        self._tel.close()
+
+
+class Recorder:
+    """Draws frames of a simulated run into a video file and/or a PNG snapshot.
+
+    `attach(hal, telemetry)` wraps the HAL's clock and contacts and returns the
+    telemetry to give the firmware; `close()` finishes the files.
+    """
+
+    def __init__(self, painter, video_path: str | None, snapshot_path: str | None, fps: float,
+                 a_v_start_deg: float | None = None):
+        self.painter, self.video_path, self.snapshot_path = painter, video_path, snapshot_path
+        self.fps = float(fps)
+        self.states: list[int] = []
+        self.caption = {"cycle": 0, "gamma": None, "a_v_deg": a_v_start_deg}
+        self.frames = 0
+        self._next_t = 0.0
+        self._snapshot = None
+        self._writer = _writer(video_path, fps) if video_path else None
+        self.render_s = 0.0   # wall time spent drawing and encoding (polypod bench)
+
+    def attach(self, hal, telemetry):
+        hal.clock = _ClockTap(hal.clock, self)
+        hal.contacts = _ContactsTap(hal.contacts, self)
+        return _TelemetryTap(telemetry, self)
+
+    def tick(self, t_s: float) -> None:
+        while self._writer is not None and t_s + 1e-9 >= self._next_t:
+            self._emit(self.draw(t_s))
+            self._next_t = (self.frames) / self.fps
+
+    def cycle_done(self, rec: dict) -> None:
+        self.caption = {"cycle": rec["cycle"], "gamma": rec["gamma"], "a_v_deg": rec["a_v_next_deg"]}
+        if self.snapshot_path:
+            self._snapshot = self.draw(rec["t_s"])
+
+    def draw(self, t_s: float):
+        import time
+        t0 = time.perf_counter()
+        frame = _caption(self.painter.frame(self.states), self._caption_text(t_s))
+        self.render_s += time.perf_counter() - t0
+        return frame
+
+    def _caption_text(self, t_s: float) -> str:
+        c = self.caption
+        gamma = "n/a" if c["gamma"] is None else f"{c['gamma']:.3f}"
+        a_v = "n/a" if c["a_v_deg"] is None else f"{c['a_v_deg']:.1f} deg"
+        return f"cycle {c['cycle']}   t {t_s:6.2f} s   gamma (last cycle) {gamma}   A_v {a_v}"
+
+    def _emit(self, frame) -> None:
+        import time
+        t0 = time.perf_counter()
+        self._writer.append_data(frame)
+        self.render_s += time.perf_counter() - t0
+        self.frames += 1
+
+    def close(self) -> list[str]:
+        """Finish the files; returns the paths written."""
+        out = []
+        if self._writer is not None:
+            self._writer.close()
+            self._writer = None
+            out.append(self.video_path)
+        if self.snapshot_path:
+            import imageio.v2 as iio
+            iio.imwrite(self.snapshot_path, self._snapshot if self._snapshot is not None
+                        else self.draw(0.0))
+            out.append(self.snapshot_path)
+        self.painter.close()
+        return out
+
+
+def _writer(path: str, fps: float):
+    try:
+        import imageio.v2 as iio
+        import imageio_ffmpeg  # noqa: F401  (the encoder binary; imageio alone has none)
+    except ImportError:
+        raise ValueError(VIDEO_HINT) from None
+    # macro_block_size=2: keep the size asked for (even), never rescale to multiples of 16
+    return iio.get_writer(path, fps=fps, codec="libx264", pixelformat="yuv420p", quality=7, macro_block_size=2)
+
+
+def _caption(frame, text: str):
+    """The frame with a caption band along its top (Pillow comes with imageio)."""
+    import numpy as np
+    from PIL import Image, ImageDraw, ImageFont
+    img = Image.fromarray(np.ascontiguousarray(frame[:, :, :3]))
+    draw = ImageDraw.Draw(img)
+    size = max(10, img.height // 24)
+    font = ImageFont.load_default(size=size)
+    draw.rectangle((0, 0, img.width, size + 8), fill=(0, 0, 0))
+    draw.text((6, 3), text, fill=(255, 255, 255), font=font)
+    return np.asarray(img)
+
+
+# ---------------------------------------------------------------- physics
+class MujocoPainter:
+    """Frames of a PhysicsSim from MuJoCo's offscreen renderer. Colours live in the
+    model's geom_rgba, which the physics never reads."""
+
+    def __init__(self, sim, width: int, height: int):
+        import numpy as np
+        mj = sim._mj
+        self.np, self.mj, self.sim = np, mj, sim
+        m = sim.model
+        m.vis.global_.offwidth = max(m.vis.global_.offwidth, width)
+        m.vis.global_.offheight = max(m.vis.global_.offheight, height)
+        try:
+            self.renderer = mj.Renderer(m, height, width)
+        except Exception as e:   # noqa: BLE001  (GL errors come as several types, all mean the same here)
+            raise ValueError(GL_HINT.format(err=str(e).splitlines()[0] if str(e) else type(e).__name__)) from None
+        m.vis.headlight.ambient[:] = (0.35, 0.35, 0.35)
+        m.vis.headlight.diffuse[:] = (0.75, 0.75, 0.75)
+        names = [mj.mj_id2name(m, mj.mjtObj.mjOBJ_GEOM, g) or "" for g in range(m.ngeom)]
+        self.blocks = np.array([g for g, n in enumerate(names) if n.startswith("blk_")], dtype=int)
+        self.toes = np.array([names.index(f"toe_{leg.name}") for leg in sim.board.legs])
+        robot = [g for g, n in enumerate(names) if m.geom_bodyid[g] != 0 and not n.startswith("blk_")]
+        m.geom_rgba[robot] = (0.25, 0.4, 0.75, 1.0)
+        self.toe_radius_m = 2.5 * float(m.geom_size[self.toes[0], 0])
+        self.cam = mj.MjvCamera()
+        self.cam.type = mj.mjtCamera.mjCAMERA_FREE
+        length = sim.board.modules * sim.board.geometry.segment_length_m
+        self.cam.distance = 0.9 * length + 0.25
+        self.cam.azimuth, self.cam.elevation = -70.0, -32.0
+        self._z = None
+
+    def frame(self, states):
+        np, m, d = self.np, self.sim.model, self.sim.data
+        if len(self.blocks):
+            top = d.geom_xpos[self.blocks, 2] + m.geom_size[self.blocks, 2]
+            s = np.clip(0.5 + top / 0.16, 0.0, 1.0)[:, None]        # +-8 cm from dark to light
+            m.geom_rgba[self.blocks, :3] = (1 - s) * (0.25, 0.2, 0.15) + s * (0.95, 0.88, 0.7)
+        x, y = self.sim.odometry_m()
+        z = float(d.xpos[self.sim._modules, 2].mean())
+        self._z = z if self._z is None else 0.9 * self._z + 0.1 * z      # no bobbing camera
+        self.cam.lookat[:] = (x, y, self._z)
+        self.renderer.update_scene(d, camera=self.cam)
+        self._toe_markers(states)
+        return self.renderer.render()
+
+    def _toe_markers(self, states) -> None:
+        """A sphere over each toe in its sensed contact colour, added to the scene only."""
+        mj, np, scn, d = self.mj, self.np, self.renderer.scene, self.sim.data
+        size, eye = np.array([self.toe_radius_m, 0.0, 0.0]), np.eye(3).ravel()
+        for k, g in enumerate(self.toes):
+            if scn.ngeom >= scn.maxgeom:
+                return
+            st = states[k] if k < len(states or ()) else None
+            mj.mjv_initGeom(scn.geoms[scn.ngeom], mj.mjtGeom.mjGEOM_SPHERE, size, d.geom_xpos[g], eye,
+                            np.array(TOE_RGBA.get(st, UNKNOWN_RGBA), dtype=np.float32))
+            scn.ngeom += 1
+
+    def close(self) -> None:
+        self.renderer.close()
+
+
+# ---------------------------------------------------------------- kinematic
+class KinematicPainter:
+    """Top view and side view of a KinematicSim, drawn with matplotlib (Agg)."""
+
+    def __init__(self, sim, width: int, height: int):
+        try:
+            import matplotlib
+        except ImportError:
+            raise ValueError("the kinematic animation needs matplotlib: pip install 'polypod[plot,video]'") from None
+        matplotlib.use("Agg")
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
+        from matplotlib.figure import Figure
+        import numpy as np
+        self.np, self.sim = np, sim
+        self.fig = Figure(figsize=(width / 100, height / 100), dpi=100)
+        self.canvas = FigureCanvasAgg(self.fig)
+        self.top, self.side = self.fig.subplots(2, 1, gridspec_kw={"height_ratios": [2, 1]})
+        self.fig.subplots_adjust(left=0.08, right=0.98, top=0.86, bottom=0.08, hspace=0.35)
+        g = sim.board.geometry
+        self.length = sim.board.modules * g.segment_length_m
+        self.half_m = 0.5 * self.length + g.leg_pivot_lateral_m + g.h_l1_m + g.h_l2_m + 0.05
+
+    def pivots(self):
+        """World (x, y) of each module's leg pivot, from the pose and the present body yaws."""
+        sim, g = self.sim, self.sim.board.geometry
+        c, s = math.cos(sim.heading_rad), math.sin(sim.heading_rad)
+        out, jx, jy, alpha = [], 0.0, 0.0, 0.0
+        for i in range(sim.board.modules):
+            if i:
+                alpha += sim.present[4 * i]
+            u, v = math.cos(alpha), math.sin(alpha)
+            px, py = jx - g.d_l_m * u, jy - g.d_l_m * v
+            out.append((sim.x_m + c * px - s * py, sim.y_m + s * px + c * py))
+            jx -= g.segment_length_m * u
+            jy -= g.segment_length_m * v
+        return out
+
+    def frame(self, states):
+        np, sim = self.np, self.sim
+        truth = sim.truth()
+        cx, cy = sim.odometry_m()
+        h = self.half_m
+        top, side = self.top, self.side
+        top.clear()
+        side.clear()
+        terrain = sim.terrain
+        if not getattr(terrain, "is_flat", False):
+            heights, x0, y0 = terrain.heights_m(cx - h, cx + h, cy - h, cy + h)
+            b, (nx, ny) = terrain.block_m, heights.shape
+            top.imshow(heights.T, origin="lower", cmap="copper", vmin=-0.08, vmax=0.08,
+                       extent=(x0, x0 + nx * b, y0, y0 + ny * b), interpolation="nearest")
+        piv = self.pivots()
+        n = sim.board.modules
+        top.plot([p[0] for p in piv], [p[1] for p in piv], "-o", color="#1f3b73", lw=3, ms=4)
+        colours = [TOE_RGBA.get(st, UNKNOWN_RGBA) for st in (states or [None] * 2 * n)]
+        for k, toe in enumerate(truth.toe_m):
+            p = piv[k % n]
+            top.plot([p[0], toe[0]], [p[1], toe[1]], "-", color="#1f3b73", lw=1)
+        top.scatter([t[0] for t in truth.toe_m], [t[1] for t in truth.toe_m], c=colours, s=30, zorder=3,
+                    edgecolors="black", linewidths=0.5)
+        top.set_xlim(cx - h, cx + h)
+        top.set_ylim(cy - h / 2, cy + h / 2)
+        top.set_aspect("equal")
+        top.set_title("top view (toes: green contact, red none, as sensed)", fontsize=8)
+        xs_line = np.linspace(cx - h, cx + h, 200)
+        side.step(xs_line, [terrain.height_m(x, cy) for x in xs_line], where="mid", color="#8a6d3b")
+        side.scatter([t[0] for t in truth.toe_m], [t[2] for t in truth.toe_m], c=colours, s=20, zorder=3,
+                     edgecolors="black", linewidths=0.5)
+        side.set_xlim(cx - h, cx + h)
+        side.set_ylim(-0.1, 0.12)
+        side.set_title("side view: toe heights, ground along the body line (m)", fontsize=8)
+        for ax in (top, side):
+            ax.tick_params(labelsize=7)
+        self.canvas.draw()
+        return np.asarray(self.canvas.buffer_rgba())[:, :, :3]
+
+    def close(self) -> None:
+        pass
+
+
+def add_options(p) -> None:
+    """`polypod run`'s video options."""
+    p.add_argument("--video", default=None, metavar="FILE", help="simulators: render the walk to a video (e.g. walk.mp4)")
+    p.add_argument("--snapshot", default=None, metavar="PNG", help="simulators: one frame, at the end of the last cycle")
+    p.add_argument("--video-fps", type=float, default=30.0, help="frames per simulated second (default 30)")
+    p.add_argument("--video-size", default="640x360", help="WIDTHxHEIGHT in pixels, even (default 640x360)")
+
+
+def prepare(args) -> None:
+    """Before the simulator exists: check the options and pick the offscreen GL
+    (MuJoCo reads MUJOCO_GL when it is imported)."""
+    if not (args.video or args.snapshot):
+        return
+    if args.hardware:
+        raise ValueError("--video and --snapshot render a simulator; drop them with --hardware")
+    if not 1.0 <= args.video_fps <= 240.0:
+        raise ValueError(f"--video-fps {args.video_fps:g}: give 1..240 frames per second")
+    parse_size(args.video_size)
+    os.environ.setdefault("MUJOCO_GL", "egl")
+
+
+def start(args, hal, telemetry, a_v_start_deg: float):
+    """(recorder or None, the telemetry to give the firmware)."""
+    if not (args.video or args.snapshot):
+        return None, telemetry
+    rec = recorder_for(hal, args.video, args.snapshot, args.video_fps, parse_size(args.video_size), a_v_start_deg)
+    return rec, rec.attach(hal, telemetry)
+
+
+def recorder_for(hal, video_path: str | None, snapshot_path: str | None, fps: float, size: tuple[int, int],
+                 a_v_start_deg: float | None = None) -> Recorder:
+    """The recorder for this simulator; one-line errors for a missing extra or renderer."""
+    if video_path:
+        _writer_check()
+    try:
+        import imageio  # noqa: F401  (PNG snapshot)
+    except ImportError:
+        raise ValueError(VIDEO_HINT) from None
+    from polypod.sim.kinematic import KinematicSim
+    width, height = size
+    if isinstance(hal, KinematicSim):
+        painter = KinematicPainter(hal, width, height)
+    else:
+        painter = MujocoPainter(hal, width, height)
+    return Recorder(painter, video_path, snapshot_path, fps, a_v_start_deg)
+
+
+def _writer_check() -> None:
+    try:
+        import imageio_ffmpeg
+        imageio_ffmpeg.get_ffmpeg_exe()
+    except ImportError:
+        raise ValueError(VIDEO_HINT) from None
+    except RuntimeError as e:
+        raise ValueError(f"{VIDEO_HINT} ({e})") from None
