@@ -198,6 +198,9 @@ class Firmware:
         odo0 = hal.odometry_m()
         gait.sample(0.0, a_v, prev_goals, stance)
         last_k = k0
+        pub = getattr(self.telemetry, "publisher", None)   # live state, a few times a second (publish.py)
+        if pub is not None:
+            pub.start(self.board.loop.rate_hz)
         target_cycles = cycles if cycles else math.inf
         while True:
             t_g = (loop.k - k0) * dt
@@ -251,6 +254,10 @@ class Firmware:
             for ev in hal.drain_events():
                 cyc.events.append(ev)
                 self.log.warning("%s", _event_line(ev))
+                if pub is not None:
+                    pub.event(ev)
+            if pub is not None and pub.due(loop.k):
+                pub.state(loop.k, self._live_state(t_g, closed, stance, reading, prev_goals, present, blend))
             if loop.wait():
                 self._warn_overrun(t_g)
             else:
@@ -319,6 +326,15 @@ class Firmware:
             "events": cyc.events,
             "health": self.hal.health(),
         }
+
+    def _live_state(self, t_g, closed, stance, reading, goals, present, blend) -> dict:
+        deg, loop = math.degrees, self.loop
+        return {"t_s": round(t_g, 3), "cycle": closed // 2 + 1, "stance": [int(s) for s in stance],
+                "contact": list(reading.states), "goal_deg": [round(deg(g), 2) for g in goals],
+                "present_deg": [None if p is None else round(deg(p), 2) for p in present],
+                "a_v_deg": deg(blend.value_rad), "a_v_target_deg": deg(blend.target_rad),
+                "ticks": loop.ticks, "overruns": loop.overruns, "missed_periods": loop.missed,
+                "health": self.hal.health()}
 
     def _log_cycle(self, rec: dict) -> None:
         g = "n/a" if rec["gamma"] is None else f"{rec['gamma']:.3f}"

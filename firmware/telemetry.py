@@ -24,11 +24,16 @@ def _clean(v):
 
 
 class Telemetry:
-    def __init__(self, path: str | None):
+    """`publisher` (firmware/publish.py), if given, gets every record too: the live page."""
+
+    def __init__(self, path: str | None, publisher=None):
         self.path = path
+        self.publisher = publisher
         self._f = open(path, "w", encoding="utf-8") if path else None
 
     def write(self, kind: str, record: dict) -> None:
+        if self.publisher is not None:
+            self.publisher.send(kind, record)
         if self._f is None:
             return
         self._f.write(json.dumps(_clean({"type": kind, **record}), separators=(",", ":")) + "\n")

@@ -79,6 +79,9 @@ class _TelemetryTap:
     def close(self) -> None:
         self._tel.close()
 
+    def __getattr__(self, name):           # publisher, path
+        return getattr(self._tel, name)
+
 
 class Recorder:
     """Draws frames of a simulated run into a video file and/or a PNG snapshot.

@@ -34,6 +34,8 @@ def register(sub) -> None:
                         "simulator, count it and walk on as the experiments do")
     from polypod import video
     video.add_options(p)
+    p.add_argument("--live-port", type=int, default=None, metavar="PORT",
+                   help="UDP port on 127.0.0.1 the live state goes to, for `polypod live` (default 47600; 0 = off)")
     p.add_argument("--json", action="store_true", help="print one JSON object (cycles, summary) instead of lines")
     p.add_argument("--log-level", default="info", choices=("debug", "info", "warning", "error"))
     p.set_defaults(func=run)
@@ -64,6 +66,14 @@ def _notifier():
     return Notifier.from_env()
 
 
+def _publisher(port: int | None):
+    from polypod.firmware.publish import DEFAULT_PORT, Publisher
+    port = DEFAULT_PORT if port is None else port
+    if not 0 <= port <= 65535:
+        raise ValueError(f"--live-port {port}: give 1..65535, or 0 for no live state")
+    return Publisher(port) if port else None
+
+
 def run(args) -> int:
     from polypod import video
     from polypod.firmware.controllers import make_controller
@@ -83,7 +93,8 @@ def run(args) -> int:
     hal = build(args, board)
     info = {"backend": "hardware" if args.hardware else args.sim, "terrain": terrain_spec(args),
             "seed": None if args.hardware else args.seed, "argv": sys.argv[1:]}
-    recorder, telemetry = video.start(args, hal, Telemetry(args.telemetry), math.degrees(controller.initial_rad()))
+    recorder, telemetry = video.start(args, hal, Telemetry(args.telemetry, _publisher(args.live_port)),
+                                      math.degrees(controller.initial_rad()))
     fw = Firmware(board, hal, controller, telemetry, _notifier(), log, run_info=info,
                   stop_on_tracking=args.stall == "stop")
     for sig in (signal.SIGINT, signal.SIGTERM):
