@@ -1,0 +1,126 @@
+"""`polypod bench`: the live page's cost to the loop, and the cost of a video frame.
+
+The loop runs for real at the board's rate (the wall clock, a backend that costs
+nothing) three times: no publisher, publishing with the page closed (nobody on the
+UDP port), publishing with the page open (a real `polypod live` and a reader on its
+event stream). Lateness p99 is the worst cycle's; missed periods are the run's.
+"""
+from __future__ import annotations
+
+import json
+import socket
+import subprocess
+import sys
+import threading
+import time
+import urllib.request
+
+WALK_CYCLES = 2
+
+
+def _free_port(kind) -> int:
+    with socket.socket(socket.AF_INET, kind) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _walk(board, port: int | None) -> tuple[float, int, int]:
+    from polypod.firmware.gait import Gait
+    from polypod.firmware.publish import Publisher
+    from polypod.firmware.runtime import Firmware
+    from polypod.firmware.telemetry import Telemetry
+    from polypod.hal.interfaces import MonotonicClock
+    from polypod.hal.loopback import LoopbackHal
+    from polypod.lab.bench import _quiet
+    gait = Gait(board)
+    hal = LoopbackHal(board, pattern=lambda t: [int(s) for s in gait.targets(t, 0.0)[1]], clock=MonotonicClock())
+    pub = Publisher(port) if port else None
+    res = Firmware(board, hal, telemetry=Telemetry(None, pub), log=_quiet()).run(WALK_CYCLES)
+    p99 = max(c["loop"]["lateness_ms"]["p99"] for c in res.cycles)
+    return p99, res.summary["missed_periods"], pub.sent if pub else 0
+
+
+def _reader(url: str, got: list, stop: threading.Event) -> None:
+    with urllib.request.urlopen(url, timeout=30) as r:
+        for line in r:
+            if line.startswith(b"data:"):
+                got.append(len(line))
+            if stop.is_set():
+                return
+
+
+def loop_with_page(board) -> list[str]:
+    """Lines: lateness p99 and missed periods with no publisher, page closed, page open."""
+    from polypod import boards
+    b = boards.load_board(board.path, ["gait.period_s=3", "loop.ramp_s=0.5", "loop.stop_ramp_s=0.5"])
+    off = _walk(b, None)
+    closed = _walk(b, _free_port(socket.SOCK_DGRAM))
+    http, udp = _free_port(socket.SOCK_STREAM), _free_port(socket.SOCK_DGRAM)
+    live = subprocess.Popen([sys.executable, "-m", "polypod", "live", "--port", str(http), "--from-port", str(udp)],
+                            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    try:
+        live.stdout.readline()
+        got, stop = [], threading.Event()
+        t = threading.Thread(target=_reader, args=(f"http://127.0.0.1:{http}/events", got, stop), daemon=True)
+        t.start()
+        time.sleep(0.5)
+        opened = _walk(b, udp)
+        stop.set()
+    finally:
+        live.terminate()
+        live.wait(timeout=20)
+    rows = [("no publisher", off), ("page closed", closed), ("page open", opened)]
+    out = [f"loop at {b.loop.rate_hz:g} Hz on the wall clock, {WALK_CYCLES} cycles of {b.gait.period_s:g} s each:"]
+    out += [f"  {name:<13} lateness p99 {p99:6.3f} ms, missed periods {missed}, datagrams {sent}"
+            for name, (p99, missed, sent) in rows]
+    out.append(f"  page open: the reader got {len(got)} messages")
+    return out
+
+
+def publish_cost_us() -> float:
+    """us per state datagram of a 12-legged snapshot (JSON + sendto), nobody listening."""
+    from polypod.firmware.publish import Publisher
+    pub = Publisher(_free_port(socket.SOCK_DGRAM))
+    snap = {"t_s": 12.34, "cycle": 3, "stance": [1, 0] * 6, "contact": [1, 0] * 6, "goal_deg": [12.34] * 24,
+            "present_deg": [12.3] * 24, "a_v_deg": 30.0, "a_v_target_deg": 30.0, "ticks": 1234, "overruns": 0,
+            "missed_periods": 0, "health": {}}
+    n = 2000
+    t0 = time.perf_counter()
+    for k in range(n):
+        pub.state(k, dict(snap))
+    return (time.perf_counter() - t0) / n * 1e6
+
+
+def video_frame_ms(board, backend: str, size=(640, 360)) -> float:
+    """ms of wall time per frame (draw + caption + encode) of a short walk."""
+    import os
+    import tempfile
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    from polypod.backends import build_hal
+    from polypod.firmware.runtime import Firmware
+    from polypod.firmware.telemetry import Telemetry
+    from polypod.lab.bench import _quiet
+    from polypod.video import recorder_for
+    from polypod.sim.terrain import make_terrain
+    hal = build_hal(board, backend, terrain=make_terrain("rugose:0.32", seed=1), seed=1)
+    with tempfile.TemporaryDirectory() as tmp:
+        rec = recorder_for(hal, os.path.join(tmp, "walk.mp4"), None, 30.0, size)
+        Firmware(board, hal, telemetry=rec.attach(hal, Telemetry(None)), log=_quiet()).run(1)
+        rec.close()
+    return rec.render_s / rec.frames * 1e3
+
+
+def run(board_name: str) -> list[str]:
+    from polypod import boards
+    board = boards.load_board(board_name)
+    out = loop_with_page(board)
+    out.append(f"state datagram (JSON + non-blocking sendto): {publish_cost_us():.1f} us, "
+               f"every {round(board.loop.rate_hz / 5.0)} ticks")
+    try:
+        short = boards.load_board(board_name, ["gait.period_s=2", "loop.ramp_s=0.5", "loop.stop_ramp_s=0.5"])
+        for backend in ("physics", "kinematic"):
+            out.append(f"video frame 640x360 ({backend}): {video_frame_ms(short, backend):.1f} ms "
+                       f"(draw + caption + H.264 encode)")
+    except (ValueError, ImportError) as e:
+        out.append(f"video frame: not measured ({e})")
+    return out
