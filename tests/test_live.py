@@ -58,6 +58,7 @@ def chromium():
         pytest.fail(INSTALL + f" (found chromium: {binary}, chromedriver: {driver})")
     opts = Options()
     opts.binary_location = binary
+    opts.page_load_strategy = "eager"          # the DOM is enough: the test polls the plots
     for a in ("--headless=new", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage", "--window-size=1400,1000"):
         opts.add_argument(a)
     return webdriver.Chrome(service=Service(driver), options=opts)

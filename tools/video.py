@@ -97,6 +97,7 @@ class Recorder:
         self.states: list[int] = []
         self.caption = {"cycle": 0, "gamma": None, "a_v_deg": a_v_start_deg}
         self.frames = 0
+        self.t_s = 0.0
         self._next_t = 0.0
         self._snapshot = None
         self._writer = _writer(video_path, fps) if video_path else None
@@ -108,6 +109,7 @@ class Recorder:
         return _TelemetryTap(telemetry, self)
 
     def tick(self, t_s: float) -> None:
+        self.t_s = t_s
         while self._writer is not None and t_s + 1e-9 >= self._next_t:
             self._emit(self.draw(t_s))
             self._next_t = (self.frames) / self.fps
@@ -146,8 +148,8 @@ class Recorder:
             out.append(self.video_path)
         if self.snapshot_path:
             import imageio.v2 as iio
-            iio.imwrite(self.snapshot_path, self._snapshot if self._snapshot is not None
-                        else self.draw(0.0))
+            # no cycle completed (a stop in the first): the last pose
+            iio.imwrite(self.snapshot_path, self._snapshot if self._snapshot is not None else self.draw(self.t_s))
             out.append(self.snapshot_path)
         self.painter.close()
         return out

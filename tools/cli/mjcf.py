@@ -48,7 +48,7 @@ def model_xml(board, terrain: str, seed: int) -> str:
 
 
 def write_mjcf(args) -> int:
-    from polypod.cli.common import write_atomic
+    from polypod.boards.calibration import write_atomic
     board = load(args)
     write_atomic(args.out, model_xml(board, args.terrain, args.seed))
     print(f"wrote {args.out}; open it with: python -m mujoco.viewer --mjcf {args.out}")
