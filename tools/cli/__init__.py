@@ -6,6 +6,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import os
+import signal
 import sys
 
 from polypod.boards import BoardError
@@ -44,5 +45,6 @@ def main(argv: list[str] | None = None) -> int:
         # HalConfigError a device that is missing, not ours to open, or not what the board says
         return fail(str(e))
     except KeyboardInterrupt:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)   # stopping already: a second Ctrl-C must not interrupt the exit
         return 130
 

@@ -13,7 +13,8 @@ import json
 import math
 from dataclasses import dataclass, field
 
-from polypod.lab.trials import Trial, default_executor, mean_std, paired_difference, run_all
+from polypod.lab import runner
+from polypod.lab.trials import Trial, mean_std, paired_difference
 
 BOARDS = {8: "centipede8", 12: "centipede12"}
 SWEPT_KEYS = ("a_v_deg", "k_p_deg", "update_every_cycles", "frequency_hz", "vertical_phase_deg", "r_g")
@@ -49,14 +50,10 @@ def cond(args, legs, terrain, controller, cycles, baseline=None, label=None, ove
     return Condition(fields, trial, baseline, lab)
 
 
-def measure(conds: list[Condition], args) -> list[dict]:
+def measure(conds: list[Condition], args, stage: str | None = None) -> list[dict]:
     trials = [Trial(seed=args.seed + j, **c.trial) for c in conds for j in range(args.trials)]
-    executor = default_executor(args.workers)
-    try:
-        outcomes = run_all(trials, executor, progress=not args.quiet)
-    finally:
-        if executor is not None:
-            executor.shutdown()
+    outcomes = runner.run_trials(trials, workers=args.workers, scheduler=args.scheduler, results=args.results,
+                                 stage=stage or args.name, progress=not args.quiet)
     by_label = {}
     for i, c in enumerate(conds):
         c.outcomes = outcomes[i * args.trials:(i + 1) * args.trials]
@@ -97,7 +94,7 @@ def av_sweep(args):
 def _best_fixed_a_v(args, legs, terrain) -> int:
     """The best fixed A_v on this terrain from a short sweep on the same seeds."""
     conds = [cond(args, legs, terrain, f"open:{a}", 3, a_v_deg=a) for a in range(0, 51, 10)]
-    rows = measure(conds, args)
+    rows = measure(conds, args, f"{args.name}, stage 1 of 2: best fixed A_v, {legs} legs")
     return max(rows, key=lambda r: r["speed_blc_mean"])["a_v_deg"]
 
 
@@ -111,7 +108,7 @@ def _controller_comparison(args, terrain, cycles):
                           condition="best fixed A_v", label=f"best-open|{legs}"))
         for mode in ("feedback", "model", "seek"):
             conds.append(cond(args, legs, terrain, mode, cycles, baseline=base.label, a_v_deg=None, condition=mode))
-    return measure(conds, args)
+    return measure(conds, args, f"{args.name}, stage 2 of 2: controllers")
 
 
 def feedback(args):
@@ -333,7 +330,7 @@ def register(sub) -> None:
     p.add_argument("--cycles", type=float, default=None, help="gait cycles per trial (default: the paper's)")
     p.add_argument("--legs", default=None, help="robots to run: 8, 12 or 8,12 (default: the paper's)")
     p.add_argument("--seed", type=int, default=1, help="first terrain seed; trial j uses seed + j")
-    p.add_argument("--workers", type=int, default=None, help="processes (default: one per core)")
+    runner.add_options(p)
     p.add_argument("--terrain-file", default=None, metavar="CSV", help="run on a measured height grid instead")
     p.add_argument("--json", action="store_true")
     p.add_argument("--plot", default=None, metavar="PNG")

@@ -6,7 +6,8 @@ runs open-loop trials at several A_v on flat ground and on R_g = 0.32, the same
 seeded terrains in every condition, and prints mean speed (body lengths a cycle) and
 gamma, and the paired difference of every value against the default with its
 standard error. Flat ground is deterministic (no seed changes anything), so it runs
-once per condition. Trials run in a process pool over the cores.
+once per condition. Trials run in a process pool over the cores (`--workers`), or on a
+Dask cluster (`--scheduler`); `--results` keeps them for a rerun.
 
 A trial is `polypod.lab.trials.run_trial`: the firmware walking open loop at the board's
 rate, with a joint jammed against a block counted as a stall rather than stopping the
@@ -83,9 +84,10 @@ def _mean_se(xs: list[float]) -> tuple[float, float]:
 
 
 def study(board_name: str, seeds: int, cycles: float, a_vs=A_V_DEG, workers: int | None = None,
-          progress: bool = True) -> dict:
+          progress: bool = True, scheduler: str | None = None, results: str | None = None) -> dict:
     """Run every trial; returns {(cond index, terrain, a_v, seed): (speed, gamma)} and the conditions."""
-    from polypod.lab.trials import Trial, default_executor, run_all
+    from polypod.lab.runner import run_trials
+    from polypod.lab.trials import Trial
     conds = _conditions(_board(board_name))
     keys, trials = [], []
     for ci, (_f, _v, overrides, changes) in enumerate(conds):
@@ -95,12 +97,8 @@ def study(board_name: str, seeds: int, cycles: float, a_vs=A_V_DEG, workers: int
                     keys.append((ci, terrain, a_v, seed))
                     trials.append(Trial(board_name, terrain, seed, cycles, f"open:{a_v:g}", sim="physics",
                                         overrides=overrides, sim_params=changes))
-    executor = default_executor(workers)
-    try:
-        outcomes = run_all(trials, executor, progress)
-    finally:
-        if executor is not None:
-            executor.shutdown()
+    outcomes = run_trials(trials, workers=workers, scheduler=scheduler, results=results, stage="sim-study",
+                          progress=progress)
     results = {k: (o.speed_blc, o.gamma_mean) for k, o in zip(keys, outcomes)}
     return {"conditions": conds, "results": results, "a_vs": tuple(a_vs), "seeds": seeds, "board": board_name,
             "cycles": cycles}
@@ -174,7 +172,7 @@ def handler(args) -> int:
     a_vs = tuple(float(x) for x in args.a_v.split(",")) if args.a_v else A_V_DEG
     if args.cases:
         return _cases(args, a_vs)
-    st = study(args.board, args.seeds, args.cycles, a_vs, args.workers)
+    st = study(args.board, args.seeds, args.cycles, a_vs, args.workers, not args.quiet, args.scheduler, args.results)
     for line in tables(st):
         print(line)
     return 0
@@ -187,10 +185,12 @@ def register(subparsers) -> None:
     p.add_argument("--seeds", type=int, default=20, help="rough-terrain seeds per condition (default 20)")
     p.add_argument("--cycles", type=float, default=3.0, help="gait cycles per trial (default 3)")
     p.add_argument("--a-v", default="", help="comma-separated A_v in degrees (default 0,20,40)")
-    p.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
     p.add_argument("--cases", metavar="TERRAIN", default="",
                    help="instead of the study: where contact is lost on TERRAIN (e.g. rugose:0.32), stance samples "
                         "split into Model 2's four cases (ground lower/higher x wave lowering/lifting) at each A_v")
+    p.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    from polypod.lab.runner import add_options
+    add_options(p)
     p.set_defaults(func=handler)
 
 

@@ -1,7 +1,6 @@
 """Simulated trials for experiments: one trial = one board, terrain, seed and
-controller walked for some cycles. Trials run through a `concurrent.futures`
-executor (processes over the cores by default; any Executor, e.g. Dask's or Ray's,
-can take them past one machine) and are deterministic for a seed.
+controller walked for some cycles, deterministic for a seed. `polypod.lab.runner`
+runs many (a process pool or a Dask cluster, a results file to resume from).
 
 Conditions are compared on the same terrains: trial j of every condition uses seed
 `base_seed + j` (paired), and differences are reported with the standard error of
@@ -13,7 +12,6 @@ import logging
 import math
 import os
 import statistics
-import sys
 from concurrent.futures import Executor, ProcessPoolExecutor
 from dataclasses import dataclass, field, replace
 
@@ -52,6 +50,12 @@ def sim_params_class(sim: str):
     return PhysicsParams
 
 
+def trial_params(t: Trial):
+    """The simulator parameters the trial runs with, defaults included."""
+    params = replace(sim_params_class(t.sim)(), **dict(t.sim_params))
+    return params.rigid_legs() if t.rigid_legs else params
+
+
 def run_trial(t: Trial) -> Outcome:
     from polypod import boards
     from polypod.firmware.controllers import make_controller
@@ -61,11 +65,7 @@ def run_trial(t: Trial) -> Outcome:
     from polypod.sim.terrain import make_terrain
 
     board = boards.load_board(t.board, t.overrides)
-    params = None
-    if t.sim_params or t.rigid_legs:
-        params = replace(sim_params_class(t.sim)(), **dict(t.sim_params))
-        params = params.rigid_legs() if t.rigid_legs else params
-    hal = build_hal(board, t.sim, terrain=make_terrain(t.terrain, seed=t.seed), seed=t.seed, params=params)
+    hal = build_hal(board, t.sim, terrain=make_terrain(t.terrain, seed=t.seed), seed=t.seed, params=trial_params(t))
     log = logging.getLogger("polypod.trial")
     log.setLevel(logging.ERROR)
     fw = Firmware(board, hal, make_controller(board, t.controller), log=log,
@@ -80,33 +80,10 @@ def run_trial(t: Trial) -> Outcome:
 
 
 def default_executor(workers: int | None = None) -> Executor | None:
-    """Processes over the machine's cores; None (in-process) for one worker."""
+    """Processes over the machine's cores; None (in-process) for one worker. For jobs
+    that are not Trials; trials go through `polypod.lab.runner.run_trials`."""
     workers = workers or os.cpu_count() or 1
     return None if workers == 1 else ProcessPoolExecutor(max_workers=workers)
-
-
-def run_all(trials: list[Trial], executor: Executor | None = None, progress: bool = True) -> list[Outcome]:
-    """Outcomes in the order of `trials`; progress on stderr."""
-    out: list[Outcome | None] = [None] * len(trials)
-    n = len(trials)
-    if executor is None:
-        for k, t in enumerate(trials):
-            out[k] = run_trial(t)
-            _progress(progress, k + 1, n)
-    else:
-        futures = {executor.submit(run_trial, t): k for k, t in enumerate(trials)}
-        from concurrent.futures import as_completed
-        for done, f in enumerate(as_completed(futures), 1):
-            out[futures[f]] = f.result()
-            _progress(progress, done, n)
-    if progress and n:
-        print(file=sys.stderr)
-    return out  # type: ignore[return-value]
-
-
-def _progress(on: bool, k: int, n: int) -> None:
-    if on:
-        print(f"\rtrials {k}/{n}", end="", file=sys.stderr, flush=True)
 
 
 def mean_std(values: list[float]) -> tuple[float, float]:
