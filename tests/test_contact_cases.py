@@ -47,3 +47,12 @@ def test_physics_truth_standing_on_flat_ground():
     assert np.all(truth["load_n"] >= 0.0) and truth["load_n"].sum() > 1.0
     left_y = truth["toe_m"][:4, 1]
     assert np.all(left_y > 0) and np.all(truth["toe_m"][4:, 1] < 0)   # L1..L4 on the left (+y)
+
+
+def test_the_last_row_pools_every_sample():
+    dh = np.array([-0.01, 0.01, 0.02, -0.02])
+    rows = classify({"dh_m": dh, "lowers": np.array([1, 0, 1, 0], dtype=bool),
+                     "contact": np.array([1, 1, 0, 0], dtype=bool), "gap_m": np.array([0.0, 0.0, 0.01, 0.0]),
+                     "fold_rad": np.zeros(4)})
+    assert [r["case"] for r in rows][-1] == "all stance samples"
+    assert (rows[-1]["samples"], rows[-1]["share"], rows[-1]["contact"], rows[-1]["lost_in_air"]) == (4, 1.0, 0.5, 0.5)

@@ -33,9 +33,10 @@ def case_name(ground: str, lowers: bool) -> str:
     return f"{ground} ground, wave {'lowers' if lowers else 'lifts'}"
 
 
-def record(board, terrain: str, seed: int, a_v_deg: float, cycles: float, params=None) -> dict[str, np.ndarray]:
+def record(board, terrain, seed: int, a_v_deg: float, cycles: float, params=None) -> dict[str, np.ndarray]:
     """Walk the physics simulator open loop at A_v and keep every leg's ideal-stance samples:
-    arrays `dh_m`, `lowers`, `contact`, `gap_m`, `fold_rad` (one entry per leg and tick)."""
+    arrays `dh_m`, `lowers`, `contact`, `gap_m`, `fold_rad` (one entry per leg and tick).
+    `terrain`: a spec ("rugose:0.32") or a `polypod.sim.terrain.Terrain`."""
     from polypod.firmware.controllers import make_controller
     from polypod.firmware.gait import Gait
     from polypod.firmware.runtime import Firmware
@@ -43,7 +44,8 @@ def record(board, terrain: str, seed: int, a_v_deg: float, cycles: float, params
     from polypod.sim.physics import PhysicsSim
     from polypod.sim.terrain import make_terrain
 
-    hal = PhysicsSim(board, terrain=make_terrain(terrain, seed), seed=seed, params=params)
+    hal = PhysicsSim(board, terrain=make_terrain(terrain, seed) if isinstance(terrain, str) else terrain, seed=seed,
+                     params=params)
     gait = Gait(board)
     n = board.modules
     neighbours = [[k for k in (i - 1, i, i + 1) if 0 <= k < n] for i in range(n)]
@@ -74,17 +76,22 @@ def record(board, terrain: str, seed: int, a_v_deg: float, cycles: float, params
 
 
 def classify(samples: dict[str, np.ndarray]) -> list[dict]:
-    """One row per case: its share of the stance samples, the contact fraction in it, and
+    """One row per case, then one for all samples together: the case's share of the stance
+    samples, the contact fraction in it (for all samples: the walk's gamma, pooled), and
     of its samples without contact the share in the air (toe above `AIR_GAP_M`) and the
     share with the knee folded; with contact, the share folded."""
     dh, lowers, contact = samples["dh_m"], samples["lowers"].astype(bool), samples["contact"].astype(bool)
     air, folded = samples["gap_m"] > AIR_GAP_M, samples["fold_rad"] > FOLDED_RAD
     total = len(dh)
     rows = []
-    for ground, low in CASES:
-        sel = ((dh <= 0.0) if ground == "lower" else (dh > 0.0)) & (lowers == low)
+    everything = np.ones(total, dtype=bool)
+    for ground, low in CASES + (("all", None),):
+        if ground == "all":
+            sel = everything
+        else:
+            sel = ((dh <= 0.0) if ground == "lower" else (dh > 0.0)) & (lowers == low)
         lost, kept = sel & ~contact, sel & contact
-        rows.append({"case": case_name(ground, low), "samples": int(sel.sum()),
+        rows.append({"case": "all stance samples" if ground == "all" else case_name(ground, low), "samples": int(sel.sum()),
                      "share": float(sel.sum() / total) if total else math.nan,
                      "contact": _frac(kept, sel), "lost_in_air": _frac(lost & air, lost),
                      "lost_folded": _frac(lost & folded, lost), "kept_folded": _frac(kept & folded, kept)})
@@ -121,7 +128,7 @@ def study(board_name: str, terrain: str, seeds: int, a_vs=(0.0, 20.0, 40.0), cyc
 def table(st: dict[float, list[dict]]) -> list[str]:
     lines = [f"{'case':30s}" + "".join(f"{'A_v ' + format(a, 'g'):>12s}" for a in st) + "   (contact in the case; "
              "lost: in the air / knee folded)"]
-    for k in range(len(CASES)):
+    for k in range(len(CASES) + 1):
         row = f"{st[next(iter(st))][k]['case']:30s}"
         for a in st:
             r = st[a][k]
