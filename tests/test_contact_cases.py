@@ -56,3 +56,27 @@ def test_the_last_row_pools_every_sample():
                      "fold_rad": np.zeros(4)})
     assert [r["case"] for r in rows][-1] == "all stance samples"
     assert (rows[-1]["samples"], rows[-1]["share"], rows[-1]["contact"], rows[-1]["lost_in_air"]) == (4, 1.0, 0.5, 0.5)
+
+
+def test_a_weak_knee_band_folds_under_the_toes_own_thrust_and_a_firm_one_does_not():
+    """The mechanism behind the knee's range in the design space (lab/design_space.toml):
+    a knee band whose preload is below the toe's Coulomb thrust (mu W h_l2 = 0.5 x 3.3 N x
+    4.5 cm = 0.07 N m) folds in stance on flat ground, so every leg becomes a long-travel
+    suspension; one above it stays straight, on flat ground and on a hand-built 3 cm step."""
+    from dataclasses import replace
+
+    from polypod.lab.contact_cases import record
+    from polypod.sim.physics_params import DEFAULT
+    from test_physics import Blocks     # the tests' hand-built terrain (pytest puts tests/ on the path)
+
+    b8 = load_board("centipede8")
+    step = Blocks({(ix, iy): 0.03 for ix in (0, 1) for iy in range(-3, 3)})   # under the first legs' path
+    folded = {}
+    for preload in (0.02, 0.15):
+        params = replace(DEFAULT, knee_preload_nm=preload)
+        flat = record(b8, "flat", 0, 0.0, 1.0, params)
+        rough = record(b8, step, 0, 0.0, 2.0, params)
+        up = rough["dh_m"] > 0.01
+        folded[preload] = (np.mean(flat["fold_rad"] > math.radians(10)), np.mean(rough["fold_rad"][up] > math.radians(10)))
+    assert folded[0.02][0] > 0.2 and folded[0.02][1] > 0.2      # measured: 33 % and 39 % of stance samples
+    assert folded[0.15] == (0.0, 0.0)
