@@ -14,7 +14,7 @@ from polypod.hal.interfaces import HalConfigError
 
 COMMANDS = ("polypod.cli.run", "polypod.cli.gait", "polypod.cli.budget", "polypod.lab.bench", "polypod.lab.experiments",
             "polypod.cli.plot", "polypod.cli.model", "polypod.cli.service", "polypod.cli.calibrate", "polypod.cli.doctor",
-            "polypod.lab.sim_study", "polypod.cli.live", "polypod.cli.mjcf")
+            "polypod.lab.sim_study", "polypod.cli.live", "polypod.cli.mjcf", "polypod.cli.identify")
 EXIT_USAGE = 2
 
 

@@ -164,6 +164,9 @@ def _cases(args, a_vs) -> int:
 
 def handler(args) -> int:
     import sys
+    if args.sample:
+        from polypod.cli.identify import sample_handler
+        return sample_handler(args)
     try:
         import mujoco  # noqa: F401
     except ImportError:
@@ -181,6 +184,10 @@ def handler(args) -> int:
 def register(subparsers) -> None:
     p = subparsers.add_parser("sim-study", help="physics-simulator parameter study (speed and gamma against A_v)",
                               description=__doc__.split("\n\n")[1] if __doc__ else None)
+    p.add_argument("--sample", type=int, default=0, metavar="N",
+                   help="instead: N robots drawn over the design space (see polypod identify)")
+    from polypod.cli.identify import add_sample_arguments
+    add_sample_arguments(p)
     p.add_argument("--board", default="centipede12", help="board name or .toml path (default centipede12)")
     p.add_argument("--seeds", type=int, default=20, help="rough-terrain seeds per condition (default 20)")
     p.add_argument("--cycles", type=float, default=3.0, help="gait cycles per trial (default 3)")

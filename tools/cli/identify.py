@@ -1,0 +1,143 @@
+"""`polypod identify [TARGETS.toml]` and `polypod sim-study --sample N`: the design-space
+study and the identification of a robot from observations (polypod.lab.design_space,
+polypod.lab.sample_study, polypod.lab.identify).
+
+identify draws robots over the design space, walks them open loop (successive
+halving toward the targets) on the terrains the targets name and reports the
+consistent robots and the consistent one nearest the shipped values. With `--from
+DIR` it judges the trial rows of an earlier `sim-study --sample ... --out DIR`
+instead of walking; `--results PATH` lets either resume (trials already in the file
+are not walked again). Default targets: the paper's open-loop results
+(polypod/lab/targets/paper_open_loop.toml).
+"""
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+
+def add_sample_arguments(p) -> None:
+    """The options of the design-space study (shared by sim-study --sample and identify)."""
+    p.add_argument("--space", default=None, metavar="TOML",
+                   help="design-space file (default: the shipped polypod/lab/design_space.toml)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the quasi-random draw of robots (default 0)")
+    p.add_argument("--sim", choices=("physics", "kinematic"), default="physics", help="simulator (default physics)")
+    p.add_argument("--rounds", type=int, default=1,
+                   help="successive-halving rounds after the screen: each keeps half, doubles the seeds (default 1)")
+    p.add_argument("--out", default=None, metavar="DIR",
+                   help="write trials.jsonl, robots.json, deciders.json and PNG figures here")
+
+
+def _runner(args):
+    from polypod.lab.runner import run_trials
+    progress = not getattr(args, "quiet", False)
+
+    def run(trials, stage):
+        return run_trials(trials, workers=args.workers, scheduler=args.scheduler, results=args.results,
+                          stage=stage, progress=progress)
+    return run
+
+
+def _check(args) -> int:
+    if args.sim == "physics":
+        try:
+            import mujoco  # noqa: F401
+        except ImportError:
+            print("polypod: error: the physics simulator needs MuJoCo: pip install 'polypod[physics]' "
+                  "(or --sim kinematic)", file=sys.stderr)
+            return 2
+    for k, least in (("sample", 1), ("seeds", 1), ("rounds", 0)):
+        if getattr(args, k) < least:
+            print(f"polypod: error: --{k} {getattr(args, k)}: give a whole number >= {least}", file=sys.stderr)
+            return 2
+    if args.cycles <= 0:
+        print(f"polypod: error: --cycles {args.cycles:g}: give a number of gait cycles > 0", file=sys.stderr)
+        return 2
+    return 0
+
+
+def sample_handler(args) -> int:
+    """sim-study --sample N."""
+    from polypod.lab import sample_study
+    from polypod.lab.design_space import draw, load_space
+    if _check(args):
+        return 2
+    space = load_space(args.space, board=args.board)
+    robots = draw(space, args.sample, args.seed)
+    st = sample_study.study(space, robots, _runner(args), seeds=args.seeds, cycles=args.cycles, sim=args.sim,
+                            rounds=args.rounds)
+    for line in sample_study.report(st):
+        print(line)
+    if args.out:
+        for p in sample_study.write(st, args.out):
+            print(f"# wrote {p}")
+    return 0
+
+
+def _from_dir(d: Path, space) -> dict:
+    from polypod.lab.sample_study import summarise
+    try:
+        meta = json.loads((d / "robots.json").read_text())
+        rows = [json.loads(line) for line in (d / "trials.jsonl").read_text().splitlines() if line.strip()]
+    except (OSError, ValueError) as e:
+        raise ValueError(f"--from {d}: not a sample study's output ({e}); give the --out DIR of sim-study --sample")
+    robots = [{k: r[k] for k in ("robot", "params", "feasible", "reason")} for r in meta["robots"]]
+    missing = [p for p in space.names if robots and p not in robots[0]["params"]]
+    if missing:
+        raise ValueError(f"--from {d}: its robots lack {', '.join(missing)}; give the --space it was drawn from")
+    return {"robots": robots, "trials": rows, "summary": summarise(rows, meta["study"]["a_vs"]), **meta["study"]}
+
+
+def handler(args) -> int:
+    from polypod.lab import identify, sample_study
+    from polypod.lab.design_space import draw, load_space
+    space = load_space(args.space, board=args.board)
+    a_vs = tuple(sample_study.A_V_DEG)
+    targets = identify.load_targets(args.targets, a_vs)
+    if args.from_dir:
+        st = _from_dir(Path(args.from_dir), space)
+        need = [t for t in identify.terrains_of(targets) if t not in st["terrains"]]
+        if need:
+            raise ValueError(f"--from {args.from_dir}: the study walked no {', '.join(need)}; the targets need it")
+    else:
+        if _check(args):
+            return 2
+        robots = draw(space, args.sample, args.seed)
+
+        def score(stats):
+            return -identify.discrepancy(stats, targets, args.z)
+        st = sample_study.study(space, robots, _runner(args), seeds=args.seeds, cycles=args.cycles, sim=args.sim,
+                                rounds=args.rounds, terrains=identify.terrains_of(targets), a_vs=a_vs, score=score)
+        if args.out:
+            for p in sample_study.write(st, args.out):
+                print(f"# wrote {p}")
+    result = identify.judge(st, space, targets, args.z)
+    for line in identify.report(result, targets, space):
+        print(line)
+    if args.out:
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "identify.json").write_text(json.dumps(sample_study._clean(result), indent=1) + "\n")
+        print(f"# wrote {out / 'identify.json'}")
+    return 0
+
+
+def register(subparsers) -> None:
+    from polypod.lab.identify import PAPER_TARGETS
+    from polypod.lab.runner import add_options
+    p = subparsers.add_parser("identify", help="robots of the design space consistent with observations",
+                              description=__doc__.split("\n\n")[1])
+    p.add_argument("targets", nargs="?", default=str(PAPER_TARGETS),
+                   help="targets file (default: the paper's open-loop results)")
+    p.add_argument("--board", default="centipede12", help="board name or .toml path (default centipede12)")
+    p.add_argument("--sample", type=int, default=64, metavar="N", help="robots drawn (default 64)")
+    p.add_argument("--seeds", type=int, default=2, help="rough-terrain seeds per robot in the screen (default 2)")
+    p.add_argument("--cycles", type=float, default=3.0, help="gait cycles per trial (default 3)")
+    p.add_argument("--z", type=float, default=2.0, help="standard errors a statistic may miss by (default 2)")
+    p.add_argument("--from", dest="from_dir", default=None, metavar="DIR",
+                   help="judge the trial rows of an earlier sim-study --sample --out DIR instead of walking")
+    p.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    add_sample_arguments(p)
+    add_options(p)
+    p.set_defaults(func=handler)
