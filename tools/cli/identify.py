@@ -65,8 +65,12 @@ def sample_handler(args) -> int:
         return 2
     space = load_space(args.space, board=args.board)
     robots = draw(space, args.sample, args.seed)
+    a_vs = tuple(float(x) for x in args.a_v.split(",")) if args.a_v else sample_study.A_V_DEG
+    if len(a_vs) < 2 or a_vs[0] != 0.0 or sorted(set(a_vs)) != list(a_vs):
+        print(f"polypod: error: --a-v {args.a_v}: give increasing angles from 0, e.g. 0,20,40", file=sys.stderr)
+        return 2
     st = sample_study.study(space, robots, _runner(args), seeds=args.seeds, cycles=args.cycles, sim=args.sim,
-                            rounds=args.rounds)
+                            rounds=args.rounds, a_vs=a_vs)
     for line in sample_study.report(st):
         print(line)
     if args.out:
