@@ -174,6 +174,9 @@ def test_judge_ranks_and_picks_the_consistent_robot_nearest_the_default():
     res = identify.judge(st, space, [obs("speed_gain", "rugose:0.32", 0.20, 0.05)])
     assert res["consistent"] == [0, 1]
     assert res["nearest_to_default"]["robot"] == 1
+    # how to walk it: the board overrides and physics parameters of a trial
+    assert "geometry.h_l_m=0.018" in res["nearest_to_default"]["landings"]["overrides"]
+    assert res["nearest_to_default"]["landings"]["physics_params"]["toe_friction"] == 0.5
     assert [r["robot"] for r in res["ranked"]] == [0, 1, 2]
     assert (res["drawn"], res["feasible"], res["walked"]) == (4, 3, 3)
 

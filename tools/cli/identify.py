@@ -25,8 +25,15 @@ def add_sample_arguments(p) -> None:
     p.add_argument("--sim", choices=("physics", "kinematic"), default="physics", help="simulator (default physics)")
     p.add_argument("--rounds", type=int, default=1,
                    help="successive-halving rounds after the screen: each keeps half, doubles the seeds (default 1)")
+    p.add_argument("--with-default", action="store_true",
+                   help="walk the shipped robot too, as robot 0 (the drawn ones follow)")
     p.add_argument("--out", default=None, metavar="DIR",
                    help="write trials.jsonl, robots.json, deciders.json and PNG figures here")
+
+
+def _robots(space, args) -> list[dict]:
+    from polypod.lab.design_space import draw
+    return ([space.defaults()] if args.with_default else []) + draw(space, args.sample, args.seed)
 
 
 def _runner(args):
@@ -60,11 +67,11 @@ def _check(args) -> int:
 def sample_handler(args) -> int:
     """sim-study --sample N."""
     from polypod.lab import sample_study
-    from polypod.lab.design_space import draw, load_space
+    from polypod.lab.design_space import load_space
     if _check(args):
         return 2
     space = load_space(args.space, board=args.board)
-    robots = draw(space, args.sample, args.seed)
+    robots = _robots(space, args)
     a_vs = tuple(float(x) for x in args.a_v.split(",")) if args.a_v else sample_study.A_V_DEG
     if len(a_vs) < 2 or a_vs[0] != 0.0 or sorted(set(a_vs)) != list(a_vs):
         print(f"polypod: error: --a-v {args.a_v}: give increasing angles from 0, e.g. 0,20,40", file=sys.stderr)
@@ -95,7 +102,7 @@ def _from_dir(d: Path, space) -> dict:
 
 def handler(args) -> int:
     from polypod.lab import identify, sample_study
-    from polypod.lab.design_space import draw, load_space
+    from polypod.lab.design_space import load_space
     space = load_space(args.space, board=args.board)
     a_vs = tuple(sample_study.A_V_DEG)
     targets = identify.load_targets(args.targets, a_vs)
@@ -107,7 +114,7 @@ def handler(args) -> int:
     else:
         if _check(args):
             return 2
-        robots = draw(space, args.sample, args.seed)
+        robots = _robots(space, args)
 
         def score(stats):
             return -identify.discrepancy(stats, targets, args.z)

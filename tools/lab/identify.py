@@ -157,7 +157,7 @@ def consistent(stats: dict[str, dict], targets: Sequence[dict], z: float = 2.0) 
 def judge(st: dict, space, targets: Sequence[dict], z: float = 2.0) -> dict:
     """Every walked robot ranked by discrepancy; the consistent ones; the consistent one nearest the
     shipped values (distance in the unit cube of the space)."""
-    from polypod.lab.design_space import distance
+    from polypod.lab.design_space import distance, landings
     params = {row["robot"]: row["params"] for row in st["robots"]}
     default = space.defaults()
     ranked = []
@@ -166,6 +166,8 @@ def judge(st: dict, space, targets: Sequence[dict], z: float = 2.0) -> dict:
                        "consistent": consistent(stats, targets, z),
                        "misses": [miss(stats, o, z) for o in targets],
                        "distance_to_default": distance(space, params[i], default), "params": params[i]})
+        over, changes = landings(space, params[i], "physics")
+        ranked[-1]["landings"] = {"board": space.board, "overrides": list(over), "physics_params": dict(changes)}
     ranked.sort(key=lambda r: (r["discrepancy"], r["robot"]))
     ok = [r for r in ranked if r["consistent"]]
     nearest = min(ok, key=lambda r: r["distance_to_default"]) if ok else None
@@ -231,4 +233,7 @@ def report(result: dict, targets: Sequence[dict], space, top: int = 8) -> list[s
         lines.append(f"# consistent robot nearest the shipped values: {near['robot']}")
         for p in space.params:
             lines.append(f"#   {p.name} = {near['params'][p.name]:.6g} (shipped {p.default:g}; lands {p.kind}:{p.target})")
+        lines.append(f"#   as a trial: board {near['landings']['board']}, overrides "
+                     + " ".join(near["landings"]["overrides"]) + "; physics parameters "
+                     + ", ".join(f"{k}={v:g}" for k, v in near["landings"]["physics_params"].items()))
     return lines
