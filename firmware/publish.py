@@ -50,7 +50,11 @@ class Publisher:
             self._events.append(ev)
 
     def send(self, kind: str, record: dict) -> None:
-        data = json.dumps(_clean({"type": kind, **record}), separators=(",", ":")).encode()
+        rec = {"type": kind, **record}
+        try:
+            data = json.dumps(rec, separators=(",", ":"), allow_nan=False).encode()
+        except ValueError:          # a NaN or inf somewhere: JSON has none, they go as null
+            data = json.dumps(_clean(rec), separators=(",", ":")).encode()
         if len(data) > MAX_DATAGRAM_BYTES:
             self.dropped += 1
             return

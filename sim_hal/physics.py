@@ -33,6 +33,8 @@ def _mujoco():
         import mujoco
     except ImportError:
         raise HalConfigError(INSTALL_HINT) from None
+    except RuntimeError as e:     # MuJoCo checks MUJOCO_GL when it is imported
+        raise HalConfigError(f"MuJoCo did not load ({e}): unset MUJOCO_GL or set it to egl, osmesa or glfw") from None
     return mujoco
 
 

@@ -58,7 +58,9 @@ def chromium():
         pytest.fail(INSTALL + f" (found chromium: {binary}, chromedriver: {driver})")
     opts = Options()
     opts.binary_location = binary
-    opts.page_load_strategy = "eager"          # the DOM is enough: the test polls the plots
+    # get() returns at once; the test polls the plots (a loaded machine may take long to
+    # parse plotly.js, longer than one WebDriver command may last)
+    opts.page_load_strategy = "none"
     for a in ("--headless=new", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage", "--window-size=1400,1000"):
         opts.add_argument(a)
     return webdriver.Chrome(service=Service(driver), options=opts)
@@ -78,7 +80,7 @@ def test_page_shows_the_run_as_it_goes(tmp_path, cli_env):
     http, udp = free_port(), free_port(socket.SOCK_DGRAM)
     tel = tmp_path / "run.jsonl"
     live, _ = start_live(cli_env, "--port", str(http), "--from-port", str(udp))
-    run = subprocess.Popen([sys.executable, "-m", "polypod", "run", "--realtime", "--cycles", "0", "--live-port",
+    run = subprocess.Popen([sys.executable, "-m", "polypod", "run", "--realtime", "--cycles", "0", "--terrain", "flat", "--live-port",
                             str(udp), "--telemetry", str(tel), "--set", "gait.period_s=0.5", "--set", "loop.ramp_s=0.2",
                             "--set", "loop.stop_ramp_s=0.2"], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
                            text=True, env=cli_env)
@@ -87,10 +89,11 @@ def test_page_shows_the_run_as_it_goes(tmp_path, cli_env):
         driver = chromium()
         driver.get(f"http://127.0.0.1:{http}/")
         js = driver.execute_script
-        probe = ("const g = document.getElementById('gamma').data, c = document.getElementById('contact').data;"
+        probe = ("try { const g = document.getElementById('gamma').data, c = document.getElementById('contact').data;"
                  "return g && c ? {gamma: g[0].y, cycles: g[0].x, t: c[0].x, z: c[0].z,"
-                 " stance: document.getElementById('stance').data[0].z} : null;")
-        first = wait_for(lambda: (lambda p: p if p and len(p["cycles"]) >= 2 and p["t"] else None)(js(probe)))
+                 " stance: document.getElementById('stance').data[0].z} : null; } catch (e) { return null; }")
+        first = wait_for(lambda: (lambda p: p if p and len(p["cycles"]) >= 2 and p["t"] else None)(js(probe)),
+                         timeout_s=240.0)
         later = wait_for(lambda: (lambda p: p if len(p["cycles"]) >= len(first["cycles"]) + 2
                                   and p["t"][-1] > first["t"][-1] + 1.0 else None)(js(probe)))
         legs = read_telemetry(str(tel))[0]["legs"]

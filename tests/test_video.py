@@ -80,3 +80,9 @@ def test_video_options_are_checked(cli_env):
         out = subprocess.run([sys.executable, "-m", "polypod", "run", *args], capture_output=True, text=True,
                              env=cli_env)
         assert out.returncode == 2 and word in out.stderr and "Traceback" not in out.stderr, out.stderr
+
+
+def test_a_bad_offscreen_gl_choice_is_one_line(cli_env):
+    out = subprocess.run([sys.executable, "-m", "polypod", "run", "--sim", "physics", "--snapshot", "x.png"],
+                         capture_output=True, text=True, env={**cli_env, "MUJOCO_GL": "bogus"})
+    assert out.returncode == 2 and "MUJOCO_GL" in out.stderr and len(out.stderr.strip().splitlines()) == 1, out.stderr

@@ -165,6 +165,9 @@ def _writer(path: str, fps: float):
     return iio.get_writer(path, fps=fps, codec="libx264", pixelformat="yuv420p", quality=7, macro_block_size=2)
 
 
+_FONTS: dict = {}
+
+
 def _caption(frame, text: str):
     """The frame with a caption band along its top (Pillow comes with imageio)."""
     import numpy as np
@@ -172,7 +175,7 @@ def _caption(frame, text: str):
     img = Image.fromarray(np.ascontiguousarray(frame[:, :, :3]))
     draw = ImageDraw.Draw(img)
     size = max(10, img.height // 24)
-    font = ImageFont.load_default(size=size)
+    font = _FONTS.get(size) or _FONTS.setdefault(size, ImageFont.load_default(size=size))
     draw.rectangle((0, 0, img.width, size + 8), fill=(0, 0, 0))
     draw.text((6, 3), text, fill=(255, 255, 255), font=font)
     return np.asarray(img)
@@ -188,12 +191,15 @@ class MujocoPainter:
         mj = sim._mj
         self.np, self.mj, self.sim = np, mj, sim
         m = sim.model
+        m.vis.quality.offsamples = 0        # no multisampling: software GL pays for every sample
         m.vis.global_.offwidth = max(m.vis.global_.offwidth, width)
         m.vis.global_.offheight = max(m.vis.global_.offheight, height)
         try:
             self.renderer = mj.Renderer(m, height, width)
         except Exception as e:   # noqa: BLE001  (GL errors come as several types, all mean the same here)
             raise ValueError(GL_HINT.format(err=str(e).splitlines()[0] if str(e) else type(e).__name__)) from None
+        for flag in (mj.mjtRndFlag.mjRND_SHADOW, mj.mjtRndFlag.mjRND_REFLECTION, mj.mjtRndFlag.mjRND_SKYBOX):
+            self.renderer.scene.flags[flag] = False
         m.vis.headlight.ambient[:] = (0.35, 0.35, 0.35)
         m.vis.headlight.diffuse[:] = (0.75, 0.75, 0.75)
         names = [mj.mj_id2name(m, mj.mjtObj.mjOBJ_GEOM, g) or "" for g in range(m.ngeom)]
@@ -241,7 +247,8 @@ class MujocoPainter:
 
 # ---------------------------------------------------------------- kinematic
 class KinematicPainter:
-    """Top view and side view of a KinematicSim, drawn with matplotlib (Agg)."""
+    """Top view and side view of a KinematicSim, drawn with matplotlib (Agg); the
+    artists are made once and given new data each frame."""
 
     def __init__(self, sim, width: int, height: int):
         try:
@@ -249,17 +256,41 @@ class KinematicPainter:
         except ImportError:
             raise ValueError("the kinematic animation needs matplotlib: pip install 'polypod[plot,video]'") from None
         matplotlib.use("Agg")
-        from matplotlib.backends.backend_agg import FigureCanvasAgg
-        from matplotlib.figure import Figure
         import numpy as np
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
+        from matplotlib.collections import LineCollection
+        from matplotlib.figure import Figure
         self.np, self.sim = np, sim
         self.fig = Figure(figsize=(width / 100, height / 100), dpi=100)
         self.canvas = FigureCanvasAgg(self.fig)
-        self.top, self.side = self.fig.subplots(2, 1, gridspec_kw={"height_ratios": [2, 1]})
-        self.fig.subplots_adjust(left=0.08, right=0.98, top=0.86, bottom=0.08, hspace=0.35)
+        top, side = self.top, self.side = self.fig.subplots(2, 1, gridspec_kw={"height_ratios": [2, 1]})
+        self.fig.subplots_adjust(left=0.08, right=0.98, top=0.86, bottom=0.13, hspace=0.4)
         g = sim.board.geometry
-        self.length = sim.board.modules * g.segment_length_m
-        self.half_m = 0.5 * self.length + g.leg_pivot_lateral_m + g.h_l1_m + g.h_l2_m + 0.05
+        self.half_m = 0.5 * sim.board.modules * g.segment_length_m + g.leg_pivot_lateral_m + g.h_l1_m + g.h_l2_m + 0.05
+        self.rough = not getattr(sim.terrain, "is_flat", False)
+        self.ground_img = top.imshow(np.zeros((2, 2)), origin="lower", cmap="copper", vmin=-0.08, vmax=0.08,
+                                     interpolation="nearest", extent=(0, 1, 0, 1)) if self.rough else None
+        (self.spine,) = top.plot([], [], "-o", color="#1f3b73", lw=3, ms=4)
+        self.legs = top.add_collection(LineCollection([], colors="#1f3b73", linewidths=1))
+        self.toes_top = top.scatter([], [], s=30, zorder=3, edgecolors="black", linewidths=0.5)
+        top.set_aspect("equal")
+        top.set_title("top view (toes: green contact, red none, as sensed)", fontsize=8)
+        (self.ground_line,) = side.step([], [], where="mid", color="#8a6d3b")
+        self.toes_side = side.scatter([], [], s=20, zorder=3, edgecolors="black", linewidths=0.5)
+        side.set_ylim(-0.1, 0.12)
+        side.set_title("side view: toe heights, ground along the body line (m)", fontsize=8)
+        for ax in (top, side):
+            ax.tick_params(labelsize=7)
+            ax.set_xlim(-self.half_m, self.half_m)
+        top.set_ylim(-self.half_m / 2, self.half_m / 2)
+        side.set_xlabel("m from the body centre", fontsize=7)
+        # axes, ticks and titles stay: draw them once, then only the moving artists (blitting)
+        self.moving = [(top, a) for a in (self.ground_img, self.legs, self.spine, self.toes_top) if a is not None]
+        self.moving += [(side, self.ground_line), (side, self.toes_side)]
+        for _, a in self.moving:
+            a.set_animated(True)
+        self.canvas.draw()
+        self.background = self.canvas.copy_from_bbox(self.fig.bbox)
 
     def pivots(self):
         """World (x, y) of each module's leg pivot, from the pose and the present body yaws."""
@@ -277,43 +308,31 @@ class KinematicPainter:
         return out
 
     def frame(self, states):
+        """Everything relative to the body centre: the view follows the robot."""
         np, sim = self.np, self.sim
-        truth = sim.truth()
         cx, cy = sim.odometry_m()
-        h = self.half_m
-        top, side = self.top, self.side
-        top.clear()
-        side.clear()
+        toes = np.array(sim.truth().toe_m) - (cx, cy, 0.0)
+        h, n = self.half_m, sim.board.modules
         terrain = sim.terrain
-        if not getattr(terrain, "is_flat", False):
-            heights, x0, y0 = terrain.heights_m(cx - h, cx + h, cy - h, cy + h)
+        if self.rough:
+            heights, x0, y0 = terrain.heights_m(cx - h, cx + h, cy - h / 2, cy + h / 2)
             b, (nx, ny) = terrain.block_m, heights.shape
-            top.imshow(heights.T, origin="lower", cmap="copper", vmin=-0.08, vmax=0.08,
-                       extent=(x0, x0 + nx * b, y0, y0 + ny * b), interpolation="nearest")
-        piv = self.pivots()
-        n = sim.board.modules
-        top.plot([p[0] for p in piv], [p[1] for p in piv], "-o", color="#1f3b73", lw=3, ms=4)
+            self.ground_img.set_data(heights.T)
+            self.ground_img.set_extent((x0 - cx, x0 - cx + nx * b, y0 - cy, y0 - cy + ny * b))
+        piv = np.array(self.pivots()) - (cx, cy)
+        self.spine.set_data(piv[:, 0], piv[:, 1])
+        self.legs.set_segments([[piv[k % n], toes[k, :2]] for k in range(2 * n)])
         colours = [TOE_RGBA.get(st, UNKNOWN_RGBA) for st in (states or [None] * 2 * n)]
-        for k, toe in enumerate(truth.toe_m):
-            p = piv[k % n]
-            top.plot([p[0], toe[0]], [p[1], toe[1]], "-", color="#1f3b73", lw=1)
-        top.scatter([t[0] for t in truth.toe_m], [t[1] for t in truth.toe_m], c=colours, s=30, zorder=3,
-                    edgecolors="black", linewidths=0.5)
-        top.set_xlim(cx - h, cx + h)
-        top.set_ylim(cy - h / 2, cy + h / 2)
-        top.set_aspect("equal")
-        top.set_title("top view (toes: green contact, red none, as sensed)", fontsize=8)
-        xs_line = np.linspace(cx - h, cx + h, 200)
-        side.step(xs_line, [terrain.height_m(x, cy) for x in xs_line], where="mid", color="#8a6d3b")
-        side.scatter([t[0] for t in truth.toe_m], [t[2] for t in truth.toe_m], c=colours, s=20, zorder=3,
-                     edgecolors="black", linewidths=0.5)
-        side.set_xlim(cx - h, cx + h)
-        side.set_ylim(-0.1, 0.12)
-        side.set_title("side view: toe heights, ground along the body line (m)", fontsize=8)
-        for ax in (top, side):
-            ax.tick_params(labelsize=7)
-        self.canvas.draw()
-        return np.asarray(self.canvas.buffer_rgba())[:, :, :3]
+        self.toes_top.set_offsets(toes[:, :2])
+        self.toes_top.set_facecolors(colours)
+        xs = np.linspace(-h, h, 120)
+        self.ground_line.set_data(xs, [terrain.height_m(cx + x, cy) for x in xs])
+        self.toes_side.set_offsets(toes[:, [0, 2]])
+        self.toes_side.set_facecolors(colours)
+        self.canvas.restore_region(self.background)
+        for ax, artist in self.moving:
+            ax.draw_artist(artist)
+        return np.array(self.canvas.buffer_rgba())[:, :, :3]
 
     def close(self) -> None:
         pass
