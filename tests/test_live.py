@@ -80,15 +80,22 @@ def test_page_shows_the_run_as_it_goes(tmp_path, cli_env):
     http, udp = free_port(), free_port(socket.SOCK_DGRAM)
     tel = tmp_path / "run.jsonl"
     live, _ = start_live(cli_env, "--port", str(http), "--from-port", str(udp))
-    run = subprocess.Popen([sys.executable, "-m", "polypod", "run", "--realtime", "--cycles", "0", "--terrain", "flat", "--live-port",
-                            str(udp), "--telemetry", str(tel), "--set", "gait.period_s=0.5", "--set", "loop.ramp_s=0.2",
-                            "--set", "loop.stop_ramp_s=0.2"], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-                           text=True, env=cli_env)
+    run = subprocess.Popen([sys.executable, "-m", "polypod", "run", "--realtime", "--cycles", "0", "--terrain", "flat",
+                            "--live-port", str(udp), "--telemetry", str(tel), "--set", "gait.period_s=0.5",
+                            "--set", "loop.ramp_s=0.2", "--set", "loop.stop_ramp_s=0.2"],
+                           stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, env=cli_env)
     driver = None
     try:
         driver = chromium()
+        from selenium.common.exceptions import TimeoutException
         driver.get(f"http://127.0.0.1:{http}/")
-        js = driver.execute_script
+        driver.set_script_timeout(60)
+
+        def js(script):
+            try:
+                return driver.execute_script(script)
+            except TimeoutException:      # a starved renderer: ask again
+                return None
         probe = ("try { const g = document.getElementById('gamma').data, c = document.getElementById('contact').data;"
                  "return g && c ? {gamma: g[0].y, cycles: g[0].x, t: c[0].x, z: c[0].z,"
                  " stance: document.getElementById('stance').data[0].z} : null; } catch (e) { return null; }")
@@ -99,7 +106,8 @@ def test_page_shows_the_run_as_it_goes(tmp_path, cli_env):
         legs = read_telemetry(str(tel))[0]["legs"]
         assert len(later["z"]) == len(later["stance"]) == len(legs)       # legs x time, stance beside contact
         assert all(v in (0, 1, None) for row in later["z"] for v in row)
-        assert any(v == 1 for row in later["stance"] for v in row) and any(v == 0 for row in later["stance"] for v in row)
+        stance = {v for row in later["stance"] for v in row}
+        assert {0, 1} <= stance
         # the gamma history on the page is the run's own, cycle by cycle
         gamma_by_cycle = {c["cycle"]: c["gamma"] for c in read_telemetry(str(tel))[1]}
         for k, g in zip(later["cycles"], later["gamma"]):

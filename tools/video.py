@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import math
 import os
+import time
 
 from polypod.hal.interfaces import CONTACT, NO_CONTACT
 
@@ -120,7 +121,6 @@ class Recorder:
             self._snapshot = self.draw(rec["t_s"])
 
     def draw(self, t_s: float):
-        import time
         t0 = time.perf_counter()
         frame = _caption(self.painter.frame(self.states), self._caption_text(t_s))
         self.render_s += time.perf_counter() - t0
@@ -133,7 +133,6 @@ class Recorder:
         return f"cycle {c['cycle']}   t {t_s:6.2f} s   gamma (last cycle) {gamma}   A_v {a_v}"
 
     def _emit(self, frame) -> None:
-        import time
         t0 = time.perf_counter()
         self._writer.append_data(frame)
         self.render_s += time.perf_counter() - t0
@@ -340,8 +339,10 @@ class KinematicPainter:
 
 def add_options(p) -> None:
     """`polypod run`'s video options."""
-    p.add_argument("--video", default=None, metavar="FILE", help="simulators: render the walk to a video (e.g. walk.mp4)")
-    p.add_argument("--snapshot", default=None, metavar="PNG", help="simulators: one frame, at the end of the last cycle")
+    p.add_argument("--video", default=None, metavar="FILE",
+                   help="simulators: render the walk to a video (e.g. walk.mp4)")
+    p.add_argument("--snapshot", default=None, metavar="PNG",
+                   help="simulators: one frame, at the end of the last cycle")
     p.add_argument("--video-fps", type=float, default=30.0, help="frames per simulated second (default 30)")
     p.add_argument("--video-size", default="640x360", help="WIDTHxHEIGHT in pixels, even (default 640x360)")
 

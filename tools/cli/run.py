@@ -100,10 +100,12 @@ def run(args) -> int:
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda signum, frame: fw.request_stop(signal.Signals(signum).name))
     t_start = time.time()
-    result = fw.run(args.cycles or None)
-    if recorder is not None:
-        for path in recorder.close():
-            log.info("wrote %s", path)
+    try:
+        result = fw.run(args.cycles or None)
+    finally:
+        written = recorder.close() if recorder is not None else []   # a video ends where the run did
+    for path in written:
+        log.info("wrote %s", path)
     if args.json:
         cycles = [{k: c[k] for k in ("cycle", "gamma", "a_v_deg", "a_v_next_deg", "displacement_bl", "per_leg",
                                      "faulty_legs")} for c in result.cycles]
