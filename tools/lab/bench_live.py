@@ -7,7 +7,7 @@ event stream). Lateness p99 is the worst cycle's; missed periods are the run's.
 """
 from __future__ import annotations
 
-import json
+import os
 import socket
 import subprocess
 import sys
@@ -70,7 +70,9 @@ def loop_with_page(board) -> list[str]:
         live.terminate()
         live.wait(timeout=20)
     rows = [("no publisher", off), ("page closed", closed), ("page open", opened)]
-    out = [f"loop at {b.loop.rate_hz:g} Hz on the wall clock, {WALK_CYCLES} cycles of {b.gait.period_s:g} s each:"]
+    load = ", ".join(f"{x:.1f}" for x in os.getloadavg())
+    out = [f"loop at {b.loop.rate_hz:g} Hz on the wall clock, {WALK_CYCLES} cycles of {b.gait.period_s:g} s each "
+           f"(machine load average {load}: lateness is the machine's as much as ours):"]
     out += [f"  {name:<13} lateness p99 {p99:6.3f} ms, missed periods {missed}, datagrams {sent}"
             for name, (p99, missed, sent) in rows]
     out.append(f"  page open: the reader got {len(got)} messages")
@@ -93,7 +95,6 @@ def publish_cost_us() -> float:
 
 def video_frame_ms(board, backend: str, size=(640, 360)) -> float:
     """ms of wall time per frame (draw + caption + encode) of a short walk."""
-    import os
     import tempfile
     os.environ.setdefault("MUJOCO_GL", "egl")
     from polypod.backends import build_hal
