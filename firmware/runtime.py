@@ -26,8 +26,8 @@ from polypod.firmware.controllers import AmplitudeController, make_controller
 from polypod.firmware.gait import AmplitudeBlend, Gait
 from polypod.firmware.loop import FixedRate
 from polypod.firmware.safety import TrackingFault, TrackingMonitor
-from polypod.firmware.telemetry import Telemetry
-from polypod.hal.interfaces import HalConfigError, HalError
+from polypod.firmware.telemetry import Telemetry, TelemetryError
+from polypod.hal.interfaces import HalConfigError, HalError, HalFault
 
 EXIT_OK, EXIT_FAULT = 0, 3
 OVERRUN_WARN_EVERY_S = 5.0  # throttle: at most one overrun warning per this long
@@ -101,6 +101,7 @@ class Firmware:
         self.stalls = 0
         self.loop: FixedRate | None = None     # exists from activation on
         self.final_goals: list[float] = []
+        self._sent: list[float] | None = None   # the last goals written (a stop ramps from them)
         self._stop_reason: str | None = None
         self._last_warn = -math.inf
         self._warned_overruns = 0
@@ -112,48 +113,82 @@ class Firmware:
             self._stop_reason = reason
 
     def run(self, cycles: float | None = None) -> RunResult:
-        """Configure, activate, walk `cycles` gait cycles (None or 0: until stopped), stop safely."""
+        """Configure, activate, walk `cycles` gait cycles (None or 0: until stopped), stop safely.
+
+        A stop request is honoured in every phase: before torque on nothing moves; during
+        the start-up ramp the stop ramp starts from the last goals written. Any exception
+        while the robot is configured, moving or stopping is a fault: safe stop, exit 3."""
         hal = self.hal
         result = RunResult() if cycles else RunResult(cycles=deque(maxlen=KEEP_LAST_CYCLES))
-        self.telemetry.write("header", self._header())
-        goals = [0.0] * len(self.board.joints)
+        configured = False
         try:
-            hal.configure()
-        except HalConfigError:
-            # misconfiguration (device missing, permission, model mismatch): nothing moved,
-            # so no safe-stop sequence; the caller prints the one line
-            self._close_quietly()
-            self.telemetry.close()
-            raise
-        try:
-            hal.activate()
-            self.loop = FixedRate(hal.clock, self.dt)
-            self.loop.start()
-            goals = self._ramp_in()
-            self.notifier.ready()
-            self.notifier.status("walking")
-            goals = self._walk(cycles, result)
-        except (HalError, TrackingFault) as e:
-            result.stop_reason = f"fault: {e}"
-            result.exit_code = EXIT_FAULT
-            self.log.error("safe stop: %s", e)
-            self.telemetry.write("event", {"kind": "fault", "message": str(e),
-                                           "source": getattr(e, "source", getattr(e, "joint", ""))})
+            self.telemetry.write("header", self._header())
+            self._configure()
+            configured = True
+            if not self._stop_reason:
+                hal.activate()
+                self.loop = FixedRate(hal.clock, self.dt)
+                self.loop.start()
+                self._ramp_in()
+            if not self._stop_reason:
+                self.notifier.ready()
+                self.notifier.status("walking")
+                self._walk(cycles, result)
+        except HalConfigError as e:
+            if not configured:
+                # misconfiguration (device missing, permission, model mismatch): nothing moved,
+                # so no safe-stop sequence; the caller prints the one line
+                self.telemetry.close()
+                raise
+            self._fault(result, e)
+        except (HalError, TrackingFault, TelemetryError) as e:
+            self._fault(result, e)
+        except Exception as e:      # a backend's or a library's own error: still a safe stop
+            self.log.debug("unexpected error", exc_info=True)
+            self._fault(result, HalFault(f"unexpected {type(e).__name__}: {e}", "firmware"))
         finally:
             if result.exit_code == EXIT_OK and self._stop_reason:
                 result.stop_reason = self._stop_reason
             self.notifier.stopping()
-            self._shutdown(goals, self._stop_reason or ("fault" if result.exit_code else "done"))
+            why = self._stop_reason or ("fault" if result.exit_code else "done")
+            if configured:
+                self._shutdown(why)
             result.summary = self._summary(result)
-            self.telemetry.write("summary", result.summary)
+            try:
+                self.telemetry.write("summary", result.summary)
+            except TelemetryError as e:        # the disk filled at the very end: still a fault
+                self._fault(result, e)
+                result.summary = self._summary(result)
+                self.telemetry.write("summary", result.summary)   # to stderr now
             self.telemetry.close()
         return result
+
+    def _configure(self) -> None:
+        try:
+            self.hal.configure()
+        except BaseException:
+            self._close_quietly()      # whatever configure opened is released; nothing moved
+            raise
+
+    def _fault(self, result: RunResult, e: Exception) -> None:
+        result.stop_reason = f"fault: {e}"
+        result.exit_code = EXIT_FAULT
+        self.log.error("safe stop: %s", e)
+        self.telemetry.write("event", {"kind": "fault", "message": str(e),
+                                       "source": getattr(e, "source", getattr(e, "joint", ""))})
+
+    def _send(self, goals: list[float]) -> None:
+        """Every goal write goes through here: a stop ramps from what was last sent."""
+        self.hal.joints.write(goals)
+        self._sent = goals
 
     # ------------------------------------------------------------ phases
     def _present_pose(self, fallback: list[float]) -> list[float]:
         """Present angles of every joint; backends that read round-robin need a few ticks."""
         pose: list[float | None] = [None] * len(fallback)
         for _ in range(len(fallback) + 1):
+            if self._stop_reason:
+                break
             for k, p in enumerate(self.hal.joints.read()):
                 if p is not None:
                     pose[k] = p
@@ -165,24 +200,23 @@ class Firmware:
             self.log.warning("no present angle for %s: ramping from the first gait pose", ", ".join(missing))
         return [fallback[k] if p is None else p for k, p in enumerate(pose)]
 
-    def _ramp(self, start: list[float], end: list[float], duration_s: float) -> None:
+    def _ramp(self, start: list[float], end: list[float], duration_s: float, stoppable: bool = False) -> None:
+        """Smooth move from `start` to `end`; a stoppable ramp (the ramp-in) ends at a stop request."""
         steps = max(1, math.ceil(duration_s / self.dt))
-        goals = list(start)
         for i in range(1, steps + 1):
+            if stoppable and self._stop_reason:
+                return
             s = smoothstep(i / steps)
-            for k in range(len(goals)):
-                goals[k] = start[k] + (end[k] - start[k]) * s
-            self.hal.joints.write(goals)
+            self._send([a + (b - a) * s for a, b in zip(start, end)])
             self.loop.wait()
 
-    def _ramp_in(self) -> list[float]:
+    def _ramp_in(self) -> None:
         a0 = self.controller.initial_rad()
         first, _ = self.gait.targets(0.0, a0)
         start = self._present_pose(first)
-        self._ramp(start, first, self.board.loop.ramp_s)
-        return first
+        self._ramp(start, first, self.board.loop.ramp_s, stoppable=True)
 
-    def _walk(self, cycles: float | None, result: RunResult) -> list[float]:
+    def _walk(self, cycles: float | None, result: RunResult) -> None:
         hal, gait, loop, contact, dt = self.hal, self.gait, self.loop, self.contact, self.dt
         n_j = len(self.board.joints)
         goals, prev_goals = [0.0] * n_j, [0.0] * n_j
@@ -230,9 +264,9 @@ class Firmware:
                     self._log_cycle(rec)
                     cyc = _CycleAccumulator(self.n_legs)
                     if result.completed >= target_cycles:
-                        return prev_goals
+                        return
             if self._stop_reason:
-                return prev_goals
+                return
             gait.sample(t_g, a_applied, goals, stance)
             if reading.sensor_fault:
                 sensor_fault_in_window = True
@@ -249,7 +283,7 @@ class Firmware:
                 self.stalls += 1
                 hal.emit("stall", joint=e.joint, message=str(e))
                 self.monitor.reset()
-            hal.joints.write(goals)
+            self._send(goals)
             goals, prev_goals = prev_goals, goals
             for ev in hal.drain_events():
                 cyc.events.append(ev)
@@ -263,17 +297,26 @@ class Firmware:
             else:
                 self.notifier.watchdog()
 
-    def _shutdown(self, goals: list[float], why: str) -> None:
-        """Ramp to neutral if the bus still works, then torque off; never raises."""
+    def _shutdown(self, why: str) -> None:
+        """Ramp from the last goals sent to neutral if the bus still works, then torque
+        off, then close; never raises. Nothing sent since torque on: the servos hold
+        where they were, so torque goes off with no ramp."""
         hal = self.hal
-        self.final_goals = list(goals)
         try:
-            if self.loop is not None:
+            if self.loop is not None and self._sent is not None:
+                self.final_goals = list(self._sent)
                 self.log.info("stopping (%s): ramp to the neutral pose over %.1f s", why, self.board.loop.stop_ramp_s)
-                self._ramp(goals, [0.0] * len(goals), self.board.loop.stop_ramp_s)
-                self.final_goals = [0.0] * len(goals)
-        except (HalError, OSError) as e:
+                self._ramp(self.final_goals, [0.0] * len(self.final_goals), self.board.loop.stop_ramp_s)
+                self.final_goals = [0.0] * len(self.final_goals)
+            elif self.loop is not None:
+                self.log.info("stopping (%s): nothing moved yet", why)
+            else:
+                self.log.info("stopping (%s) before torque on: nothing moved", why)
+        except Exception as e:
             self.log.error("stop ramp aborted (%s): torque off now", e)
+        if self.loop is None:
+            self._close_quietly()
+            return
         self._close_quietly(hal.deactivate)
         self.log.info("torque off")
 
@@ -281,7 +324,7 @@ class Firmware:
         for step in (*first, self.hal.close):
             try:
                 step()
-            except (HalError, OSError) as e:
+            except Exception as e:
                 self.log.error("%s failed: %s", step.__name__, e)
 
     # ------------------------------------------------------------ records

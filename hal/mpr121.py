@@ -9,7 +9,8 @@ not used, so its baseline-tracking pitfall (a toe grounded at start-up absorbed
 into the baseline, hardware.md) cannot bite: baseline tracking is switched off.
 
 I2C errors are retried once; then the chip's legs are UNKNOWN for the tick. A chip
-failing past its error budget is a sensor fault (the firmware holds A_v). A chip
+failing past its error budget is a sensor fault (the firmware holds A_v). An error
+that is not a chip's (the bus device gone: ENODEV, EBADF...) is a HalFault: safe stop. A chip
 reset by a brown-out answers without an error but sits in stop mode reading 0 counts
 (every toe "in contact"): so about once a second, one chip a tick, its ECR is read
 back; if it is not what configure wrote, the chip is configured again and its legs
@@ -21,7 +22,7 @@ from __future__ import annotations
 import errno
 from dataclasses import dataclass, field
 
-from polypod.hal.interfaces import UNKNOWN, ContactReading, HalConfigError, contact_state
+from polypod.hal.interfaces import UNKNOWN, ContactReading, HalConfigError, HalFault, contact_state
 
 # ------------------------------------------------------------------ registers (NXP datasheet, AN3944)
 REG_FILTERED_DATA = 0x04     # 2 bytes per electrode, 10-bit little endian
@@ -232,7 +233,8 @@ class Mpr121Contacts:
     def _still_running(self, chip: _Chip) -> bool:
         try:
             ecr = self._io(self.bus.read_byte_data, chip.address, REG_ECR)
-        except OSError:
+        except OSError as e:
+            self._bus_gone(e)
             return True                   # the block read that follows meets the error and counts it
         if ecr == chip.ecr:
             return True
@@ -250,9 +252,17 @@ class Mpr121Contacts:
         n = 2 * (chip.last - chip.first + 1)
         try:
             return self._io(self.bus.read_i2c_block_data, chip.address, REG_FILTERED_DATA + 2 * chip.first, n)
-        except OSError:
+        except OSError as e:
+            self._bus_gone(e)
             self.counters["i2c_errors"] += 1
             return None
+
+    def _bus_gone(self, e: OSError) -> None:
+        """A chip's NACK or timeout is that chip's error (its legs unknown, A_v held
+        past its budget); any other error is the bus itself gone: a fault."""
+        if e.errno not in I2C_ERRNOS:
+            raise HalFault(f"I2C bus {self.path}: {e.strerror or e} (errno {e.errno}): the bus itself failed, "
+                           "not one chip: check the I2C adapter or the i2c-dev driver", self.path) from e
 
     def _failed(self, chip: _Chip, now: float) -> None:
         chip.errors += 1

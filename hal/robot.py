@@ -1,9 +1,48 @@
-"""The hardware HAL: the board's Dynamixel buses and MPR121 toe sensors behind one `Hal`."""
+"""The hardware HAL: the board's Dynamixel buses and MPR121 toe sensors behind one `Hal`.
+
+Whatever a driver or the library under it raises (`termios.error`,
+`serial.SerialException`, an `OSError` of a vanished adapter, a library's own bug)
+reaches the firmware as a `HalFault` naming the device, so a run ends in the safe
+stop and exit 3, never in a traceback."""
 from __future__ import annotations
 
+import functools
+
 from polypod.hal.dynamixel import DynamixelJoints
-from polypod.hal.interfaces import Hal, MonotonicClock
-from polypod.hal.mpr121 import Mpr121Contacts, Mpr121Settings
+from polypod.hal.interfaces import Hal, HalError, HalFault, MonotonicClock
+from polypod.hal.mpr121 import Mpr121Contacts, Mpr121Settings, bus_path
+
+
+def describe(e: BaseException) -> str:
+    """One line for an exception from a device library: `termios.error: Input/output error (errno 5)`."""
+    kind = type(e)
+    name = kind.__name__ if kind.__module__ == "builtins" else f"{kind.__module__.split('.')[0]}.{kind.__name__}"
+    if len(e.args) == 2 and isinstance(e.args[0], int) and not isinstance(e, OSError):
+        return f"{name}: {e.args[1]} (errno {e.args[0]})"      # termios.error carries (errno, text)
+    return f"{name}: {e}" if str(e) else name
+
+
+class Guarded:
+    """A HAL part whose calls turn any exception but a HalError into a HalFault naming `where`."""
+
+    def __init__(self, part, where: str, source: str):
+        self._part, self._where, self._source = part, where, source
+
+    def __getattr__(self, name):
+        value = getattr(self._part, name)
+        if not callable(value):
+            return value
+
+        @functools.wraps(value)
+        def call(*args, **kwargs):
+            try:
+                return value(*args, **kwargs)
+            except HalError:
+                raise
+            except Exception as e:
+                raise HalFault(f"{self._where}: {describe(e)}: check the adapter, its cable and its power",
+                               self._source) from e
+        return call
 
 
 class HardwareHal(Hal):
@@ -19,8 +58,11 @@ class HardwareHal(Hal):
         clock = clock or MonotonicClock()
         if sync_read_xl is None:
             sync_read_xl = board.sync_read_present
-        joints = DynamixelJoints(board, clock, self._emit, sync_read_xl=sync_read_xl, sysfs_root=sysfs_root)
-        contacts = Mpr121Contacts(board, clock, self._emit, mpr121)
+        buses = ", ".join(f"{b.name} ({b.device})" for b in board.buses)
+        joints = Guarded(DynamixelJoints(board, clock, self._emit, sync_read_xl=sync_read_xl, sysfs_root=sysfs_root),
+                         f"Dynamixel bus {buses}", board.buses[0].name if len(board.buses) == 1 else "dynamixel")
+        i2c = bus_path(board.sensors.i2c_bus)
+        contacts = Guarded(Mpr121Contacts(board, clock, self._emit, mpr121), f"I2C bus {i2c}", i2c)
         super().__init__(board=board, clock=clock, joints=joints, contacts=contacts, is_simulated=False)
 
     def _emit(self, kind: str, **data) -> None:

@@ -461,6 +461,8 @@ class DynamixelEmulator:
         self._stop = threading.Event()
         self.master = self.slave = None
         self.path = ""
+        self._unplug_at: tuple[str, int] | None = None
+        self.unplugged = threading.Event()
 
     # ---- lifecycle
     def __enter__(self) -> "DynamixelEmulator":
@@ -478,12 +480,27 @@ class DynamixelEmulator:
         if self._thread:
             self._thread.join(timeout=2)
         for fd in (self.master, self.slave):
+            if fd is None:
+                continue
             try:
                 os.close(fd)
             except OSError:
                 pass
+        self.master = self.slave = None
         if self._old_switch is not None:
             sys.setswitchinterval(self._old_switch)
+
+    def unplug_at(self, kind: str, n: int) -> None:
+        """Pull the USB adapter out when the n-th instruction of `kind` (counted from
+        now) arrives, before any servo answers it: the pty's master side closes and
+        the port's reads and writes then fail with EIO, as a vanished ttyUSB does."""
+        self._unplug_at = (kind, self.transactions[kind] + n)
+
+    def _unplug(self) -> None:
+        self._stop.set()
+        os.close(self.master)
+        self.master = None
+        self.unplugged.set()
 
     def servo(self, dxl_id: int, protocol: int | None = None) -> Servo:
         for s in self.servos:
@@ -543,6 +560,8 @@ class DynamixelEmulator:
                 del buf[:n]
                 with self.lock:
                     self._dispatch(proto, dxl_id, inst, params, ok)
+                if self.master is None:
+                    return
 
     def _send(self, servo: Servo, data: bytes) -> None:
         if servo._drops > 0:
@@ -566,6 +585,9 @@ class DynamixelEmulator:
             kind = "broadcast_ping"
         self.transactions[kind] += 1
         self.log.append((time.monotonic(), proto, kind, dxl_id))
+        if self._unplug_at and self._unplug_at == (kind, self.transactions[kind]):
+            self._unplug()
+            return
         hearing = self._hearing(proto)
         if dxl_id == BROADCAST:
             targets = hearing

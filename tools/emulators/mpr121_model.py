@@ -103,6 +103,7 @@ class FakeSMBus:
         self.models = models
         self.bus = bus
         self.closed = False
+        self.removed = False      # the bus adapter pulled out (a USB-I2C bridge): ENODEV on every transfer
         self.transfers = 0
 
     def __enter__(self):
@@ -114,6 +115,8 @@ class FakeSMBus:
     def _chip(self, addr: int) -> MPR121Model:
         if self.closed:
             raise OSError(errno.EBADF, "Bad file descriptor")
+        if self.removed:
+            raise OSError(errno.ENODEV, "No such device")
         self.transfers += 1
         chip = self.models.get(addr)
         if chip is None:
