@@ -3,8 +3,10 @@
 gamma = (samples with actual contact during ideal stance) / (ideal stance samples),
 pooled over all legs. Contact during ideal swing is ignored. Legs whose state is
 UNKNOWN at a sample contribute nothing for that sample; legs marked faulty are left
-out of the pooled ratio. A window with no valid sample has no gamma (None): the
-controller then holds A_v.
+out of the pooled ratio. A window whose known stance samples are fewer than
+MIN_VALID_SHARE of its ideal stance samples (sensors unplugged or failing) has no
+gamma (None): the controller then holds A_v, and the cycle's gamma is left out of
+the means.
 
 Samples are kept in half-cycle slots, so a gait cycle (two slots) and the
 controller's update window (`update_every_cycles` x 2 slots, 0.5 cycles allowed) are
@@ -18,16 +20,26 @@ from dataclasses import dataclass
 from polypod.hal.interfaces import CONTACT, UNKNOWN
 
 MAP_BINS = 48  # contact-map resolution per cycle in telemetry (Fig. 4B / 11B style)
+MIN_VALID_SHARE = 0.5   # below this share of known stance samples a window has no gamma
 
 
 @dataclass
 class Window:
-    """Counts over some slots: per leg, ideal-stance samples and those with contact."""
+    """Counts over some slots: per leg, ideal-stance samples with a known state, those
+    with contact, and all ideal-stance samples (known or not)."""
 
     stance: list[int]
     contact: list[int]
+    expected: list[int]
+
+    def valid_share(self) -> float | None:
+        e = sum(self.expected)
+        return sum(self.stance) / e if e else None
 
     def gamma(self, faulty: set[int]) -> float | None:
+        share = self.valid_share()
+        if share is None or share < MIN_VALID_SHARE:
+            return None
         s = sum(v for k, v in enumerate(self.stance) if k not in faulty)
         if s == 0:
             return None
@@ -72,18 +84,20 @@ class ContactRatio:
         self.slots_per_update = slots_per_update
         self.stuck = StuckDetector(n_legs, stuck_transitions)
         self._slots: deque[Window] = deque(maxlen=max(2, slots_per_update))
-        self._cur = Window([0] * n_legs, [0] * n_legs)
+        self._cur = Window([0] * n_legs, [0] * n_legs, [0] * n_legs)
         # contact map of the running cycle: per leg, per bin, [samples, contacts, known]
         self._map = [[0] * (3 * MAP_BINS) for _ in range(n_legs)]
 
     def add(self, stance: list[bool], states: list[int], cycle_fraction: float) -> None:
         """One tick: ideal stance and sensed state per leg, at this point of the cycle."""
         self.stuck.add(stance, states)
-        cur_s, cur_c = self._cur.stance, self._cur.contact
+        cur_s, cur_c, cur_e = self._cur.stance, self._cur.contact, self._cur.expected
         b = 3 * min(MAP_BINS - 1, int(cycle_fraction * MAP_BINS))
         for k, st in enumerate(states):
             m = self._map[k]
             m[b] += 1
+            if stance[k]:
+                cur_e[k] += 1
             if st == UNKNOWN:
                 continue
             m[b + 2] += 1
@@ -96,12 +110,13 @@ class ContactRatio:
 
     def close_slot(self) -> None:
         self._slots.append(self._cur)
-        self._cur = Window([0] * self.n, [0] * self.n)
+        self._cur = Window([0] * self.n, [0] * self.n, [0] * self.n)
 
     def _sum(self, slots: int) -> Window:
         recent = list(self._slots)[-slots:]
         return Window([sum(w.stance[k] for w in recent) for k in range(self.n)],
-                      [sum(w.contact[k] for w in recent) for k in range(self.n)])
+                      [sum(w.contact[k] for w in recent) for k in range(self.n)],
+                      [sum(w.expected[k] for w in recent) for k in range(self.n)])
 
     def update_gamma(self) -> float | None:
         """gamma over the controller's update window (the last closed slots)."""
@@ -116,6 +131,7 @@ class ContactRatio:
             "faulty": sorted(self.stuck.faulty),
             "contact_map": [_map_row(m) for m in self._map],
             "stance_samples": sum(w.stance),
+            "valid_share": w.valid_share(),
         }
         self._map = [[0] * (3 * MAP_BINS) for _ in range(self.n)]
         return out

@@ -21,7 +21,7 @@ from collections import deque
 from dataclasses import dataclass, field
 
 from polypod import __version__
-from polypod.firmware.contact import ContactRatio
+from polypod.firmware.contact import MIN_VALID_SHARE, ContactRatio
 from polypod.firmware.controllers import AmplitudeController, make_controller
 from polypod.firmware.gait import AmplitudeBlend, Gait
 from polypod.firmware.loop import FixedRate
@@ -354,6 +354,7 @@ class Firmware:
             "cycle": cycle,
             "t_s": round(t_g, 6),
             "gamma": summ["gamma"],
+            "contact_valid_share": None if summ["valid_share"] is None else round(summ["valid_share"], 3),
             "a_v_deg": deg(cyc.mean_target()),
             "a_v_applied_mean_deg": deg(cyc.mean_applied()),
             "a_v_next_deg": deg(a_v_next),
@@ -381,6 +382,9 @@ class Firmware:
 
     def _log_cycle(self, rec: dict) -> None:
         g = "n/a" if rec["gamma"] is None else f"{rec['gamma']:.3f}"
+        share = rec["contact_valid_share"]
+        if rec["gamma"] is None and share is not None and share < MIN_VALID_SHARE:
+            g += f" (only {100 * share:.0f} % of contact samples valid, {100 * MIN_VALID_SHARE:.0f} % needed)"
         d = "" if rec["displacement_bl"] is None else f" displacement {rec['displacement_bl']:+.3f} BL"
         self.log.info("cycle %d: gamma %s, A_v %.1f deg -> %.1f deg%s, late p99 %.2f ms, missed %d",
                       rec["cycle"], g, rec["a_v_deg"], rec["a_v_next_deg"], d,

@@ -84,3 +84,20 @@ def test_contact_map_bins():
         cr.add([True], [C if k < 48 else N], k / 96)
     row = cr.cycle_summary()["contact_map"][0]
     assert row == "1" * 24 + "0" * 24
+
+
+def test_a_window_with_too_few_known_samples_has_no_gamma():
+    cr = ContactRatio(2, 100)
+    # 10 stance samples per leg; both legs known on 4 of them (40 % < MIN_VALID_SHARE = 50 %)
+    feed(cr, [((1, 1), (C, C))] * 4 + [((1, 1), (U, U))] * 6)
+    cr.close_slot()
+    cr.close_slot()
+    assert cr.update_gamma() is None
+    s = cr.cycle_summary()
+    assert s["gamma"] is None and s["valid_share"] == pytest.approx(0.4)
+    # 5 of 10 known: exactly the share, gamma from those samples
+    cr = ContactRatio(2, 100)
+    feed(cr, [((1, 1), (C, N))] * 5 + [((1, 1), (U, U))] * 5)
+    cr.close_slot()
+    cr.close_slot()
+    assert cr.update_gamma() == pytest.approx(0.5)

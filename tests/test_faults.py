@@ -2,6 +2,7 @@
 out mid-run (the emulator closes the pty's master side), the I2C bus gone, telemetry
 that cannot be written; a stop request is honoured in every phase."""
 import json
+import re
 import threading
 import time
 
@@ -77,3 +78,179 @@ def test_the_i2c_bus_gone_mid_run_is_a_fault_naming_the_bus(robot, tmp_path, cap
     emu.drain()
     assert not any(s.torque_on for s in emu.servos)          # the servo bus still worked: torque off
     assert summary["final_goal_deg"] == [0.0] * 24           # ramped to neutral first
+
+
+# ------------------------------------------------------------------ a stop in every phase
+CHILD = r'''
+import json, os, sys, types
+from polypod import boards
+from polypod.cli import main
+from polypod.emulators import board_file
+from polypod.emulators.dynamixel_emulator import DynamixelEmulator, servos_for_board
+from polypod.emulators.mpr121_model import MPR121Model, install
+
+out_dir, mark_kind, mark_n, argv = sys.argv[1], sys.argv[2], int(sys.argv[3]), sys.argv[4:]
+install(types.SimpleNamespace(setattr=setattr), {0x5A: MPR121Model(0x5A)})
+with DynamixelEmulator(servos_for_board(boards.load_board("centipede12"))) as emu:
+    dispatch = emu._dispatch
+    def spy(*a):
+        dispatch(*a)
+        if emu.transactions[mark_kind] == mark_n:
+            print("mark", flush=True)        # the parent sends its signal now
+    emu._dispatch = spy
+    path = board_file(out_dir, emu.path, edit=lambda t: t.replace("latency_ms = 1.0", "latency_ms = 5.0"))
+    code = main([str(path) if a == "BOARD" else a for a in argv])
+    emu.drain()
+    json.dump({"code": code, "servos": [{"id": s.id, "model": s.model, "goals": [g for _, g in s.goal_history],
+                                         "torque": [v for _, v in s.torque_history]} for s in emu.servos]},
+              open(out_dir + "/emulator.json", "w"))
+sys.exit(code)
+'''
+
+
+RUN = ["run", "--hardware", "--board", "BOARD", "--cycles", "2", "--set", "loop.rate_hz=50", "--set", "loop.ramp_s=2",
+       "--set", "loop.stop_ramp_s=0.2", "--telemetry"]
+
+
+def child(tmp_path, cli_env, kind, n, argv):
+    import subprocess
+    import sys
+    script = tmp_path / "child.py"
+    script.write_text(CHILD)
+    return subprocess.Popen([sys.executable, str(script), str(tmp_path), kind, str(n), *argv], env=cli_env,
+                            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def stop_at(tmp_path, cli_env, kind, n):
+    import signal
+    proc = child(tmp_path, cli_env, kind, n, RUN + [str(tmp_path / "run.jsonl")])
+    for line in proc.stdout:
+        if line.strip() == "mark":
+            proc.send_signal(signal.SIGINT)
+            break
+    out, err = proc.communicate(timeout=60)
+    assert proc.returncode == 0 and "Traceback" not in err, err
+    state = json.loads((tmp_path / "emulator.json").read_text())
+    return state, out, read_telemetry(str(tmp_path / "run.jsonl"))[2]
+
+
+def test_sigint_at_the_first_ping_ends_with_nothing_moved(tmp_path, cli_env):
+    state, out, summary = stop_at(tmp_path, cli_env, "ping", 1)
+    assert state["code"] == 0 and summary["stop_reason"] == "SIGINT" and summary["cycles"] == 0
+    assert all(1 not in s["torque"] for s in state["servos"])           # torque never on
+    assert all(not s["goals"] for s in state["servos"])                 # no goal ever written
+    assert "nothing moved" in out
+
+
+def test_sigint_during_the_ramp_in_ramps_back_from_where_the_joints_are(tmp_path, cli_env):
+    # the ramp-in takes 2 s (100 frames); SIGINT at its 5th frame
+    state, out, summary = stop_at(tmp_path, cli_env, "sync_write", 2 * (1 + 5))
+    assert state["code"] == 0 and summary["stop_reason"] == "SIGINT" and summary["cycles"] == 0
+    assert summary["final_goal_deg"] == [0.0] * 24
+    ticks_per_deg = {"ax12a": 1023 / 300, "xl430": 4095 / 360, "2xl430": 4095 / 360}
+    for s in state["servos"]:
+        g = s["goals"]
+        # goal = present at activation, then ramp-in frames, then the 10 frames of the stop ramp
+        assert 5 <= len(g) - 1 - 10 < 30, (s["id"], len(g))
+        steps = [abs(b - a) / ticks_per_deg[s["model"]] for a, b in zip(g, g[1:])]
+        assert max(steps) < 10.0, (s["id"], steps)                     # no jump: at most 10 deg a frame
+        assert s["torque"][-1] == 0
+
+
+# ------------------------------------------------------------------ telemetry that cannot be written
+def run_sim(cli_env, *args, limit_bytes=None):
+    import resource
+    import subprocess
+    import sys
+
+    def limit():
+        resource.setrlimit(resource.RLIMIT_FSIZE, (limit_bytes, limit_bytes))
+    return subprocess.run([sys.executable, "-m", "polypod", "run", "--terrain", "flat", *args], env=cli_env,
+                          capture_output=True, text=True, timeout=120, preexec_fn=limit if limit_bytes else None)
+
+
+def test_a_file_size_limit_mid_run_is_a_fault_with_the_summary_on_stderr(tmp_path, cli_env):
+    tel = tmp_path / "run.jsonl"
+    r = run_sim(cli_env, "--cycles", "7", "--telemetry", str(tel), limit_bytes=8000)   # ulimit -f
+    assert r.returncode == 3, r.stderr
+    assert "Traceback" not in r.stderr and "stopping (fault)" in r.stdout and "torque off" in r.stdout
+    err = r.stderr.splitlines()
+    assert any(line.startswith("ERROR: safe stop: telemetry") and "File too large" in line for line in err)
+    summary = json.loads(next(line for line in err if line.startswith('{"type":"summary"')))
+    assert summary["exit_code"] == 3 and summary["stop_reason"].startswith("fault: telemetry")
+    assert 1 <= summary["cycles"] < 7 and summary["final_goal_deg"] == [0.0] * 24
+    _, cycles, on_disk = read_telemetry(str(tel))
+    assert on_disk is None and len(cycles) <= summary["cycles"]
+
+
+def test_a_full_disk_before_the_first_move_is_a_fault_and_nothing_moves(cli_env):
+    r = run_sim(cli_env, "--cycles", "1", "--telemetry", "/dev/full")                   # ENOSPC
+    assert r.returncode == 3 and "No space left on device" in r.stderr and "Traceback" not in r.stderr
+    summary = json.loads(next(line for line in r.stderr.splitlines() if line.startswith('{"type":"summary"')))
+    assert summary["ticks"] == 0 and summary["cycles"] == 0
+
+
+def test_ctrl_c_at_the_calibrate_zero_prompt_ends_the_line_and_says_so(tmp_path, cli_env):
+    import signal
+    proc = child(tmp_path, cli_env, "never", 0, ["calibrate", "zero", "--board", "BOARD"])
+    seen = ""
+    while not seen.endswith("nothing is written) "):
+        c = proc.stderr.read(1)
+        assert c, seen
+        seen += c
+    proc.send_signal(signal.SIGINT)
+    out, err = proc.communicate(timeout=30)
+    assert proc.returncode == 130, seen + err
+    assert err == "\npolypod: interrupted\n"
+    assert not list(tmp_path.glob("*.calibration.toml"))
+
+
+def test_ctrl_c_while_the_command_line_is_built_is_exit_130_not_a_traceback(monkeypatch, capsys):
+    import polypod.cli as cli
+
+    class Interrupted:
+        def register(self, sub):
+            raise KeyboardInterrupt       # Ctrl-C lands while a command module loads
+    import importlib
+    real = importlib.import_module
+    monkeypatch.setattr(importlib, "import_module",
+                        lambda name, *a: Interrupted() if name == "polypod.cli.gait" else real(name, *a))
+    assert cli.main(["gait"]) == 130
+    assert capsys.readouterr().err == "\npolypod: interrupted\n"
+
+
+@pytest.mark.parametrize("argv", [["gait"], ["run", "--cycles", "1", "--terrain", "flat"]])
+def test_ctrl_c_at_any_moment_of_start_up_prints_no_traceback(cli_env, argv):
+    import signal
+    import subprocess
+    import sys
+
+    from pathlib import Path
+
+    import polypod
+    ours = Path(polypod.__file__).parent          # the entry points and the command line
+    for delay_s in (0.02, 0.06, 0.1, 0.15, 0.2, 0.3):
+        proc = subprocess.Popen([sys.executable, "-m", "polypod", *argv], env=cli_env, stdout=subprocess.DEVNULL,
+                                stderr=subprocess.PIPE, text=True)
+        time.sleep(delay_s)
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=60)
+        frames = re.findall(r'File "([^"]+)"', err)
+        if frames and not any(Path(f).is_relative_to(ours) for f in frames):
+            continue         # Python's own start-up (site, runpy) on a loaded machine: no polypod code ran yet
+        assert "Traceback" not in err and proc.returncode in (0, 130, -signal.SIGINT), (delay_s, err)
+
+
+def test_every_mpr121_unplugged_early_in_cycle_1_gives_that_cycle_no_gamma(robot, tmp_path, capsys):
+    emu, buses, path = robot
+
+    def unplug():
+        buses[0].models[0x5A].unplugged = True
+    # activation (2 frames) and ramp-in (2 x 10 frames), then 10 of cycle 1's 50 ticks
+    when_walking(emu, unplug, sync_writes=2 + 20 + 2 * 10)
+    code, out, (_, cycles, summary) = run_hardware(path, tmp_path, capsys, cycles="2")
+    assert code == 0, out.err
+    line = next(x for x in out.out.splitlines() if x.startswith("cycle 1:"))
+    assert "gamma n/a (only" in line and "% of contact samples valid, 50 % needed)" in line
+    assert cycles[0]["gamma"] is None and cycles[0]["contact_valid_share"] < 0.5
+    assert summary["gamma_mean"] is None

@@ -1,6 +1,10 @@
 """`python -m polypod`: the command line."""
 import sys
 
-from polypod.cli import main
+try:
+    from polypod.cli import main
+except KeyboardInterrupt:
+    sys.stderr.write("\npolypod: interrupted\n")
+    sys.exit(130)
 
 sys.exit(main())

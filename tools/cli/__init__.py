@@ -1,24 +1,24 @@
 """The `polypod` command line. Each subcommand lives in its own module exposing
 `register(subparsers)`; the handler returns the exit code. Errors a user can fix
-print one line (`polypod: error: ...`) and exit 2, never a traceback."""
+print one line (`polypod: error: ...`) and exit 2, never a traceback.
+
+Nothing but `sys` is imported before `main()` runs: the parser, the commands and
+the package are built inside its Ctrl-C handler, so an interrupt at any moment of
+start-up is `polypod: interrupted` and exit 130, not a traceback."""
 from __future__ import annotations
 
-import argparse
-import importlib
-import os
-import signal
 import sys
-
-from polypod.boards import BoardError
-from polypod.hal.interfaces import HalConfigError
 
 COMMANDS = ("polypod.cli.run", "polypod.cli.gait", "polypod.cli.budget", "polypod.lab.bench", "polypod.lab.experiments",
             "polypod.cli.plot", "polypod.cli.model", "polypod.cli.service", "polypod.cli.calibrate", "polypod.cli.doctor",
             "polypod.lab.sim_study", "polypod.cli.live", "polypod.cli.mjcf", "polypod.cli.identify")
 EXIT_USAGE = 2
+EXIT_INTERRUPTED = 130
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser():
+    import argparse
+    import importlib
     parser = argparse.ArgumentParser(prog="polypod", description="Firmware for centipede-like multi-legged robots.")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
@@ -33,6 +33,22 @@ def fail(message: str) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
+    try:
+        return _main(argv)
+    except KeyboardInterrupt:
+        import signal
+        # stopping already: a second Ctrl-C must not cut the message short nor interrupt the exit
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        # the terminal echoed ^C where the cursor was (after a prompt, say): end that line first
+        print("\npolypod: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+
+
+def _main(argv: list[str] | None) -> int:
+    import os
+
+    from polypod.boards import BoardError
+    from polypod.hal.interfaces import HalConfigError
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)
@@ -44,7 +60,3 @@ def main(argv: list[str] | None = None) -> int:
         # ValueError covers TerrainError and controller specs; OSError a file the user named;
         # HalConfigError a device that is missing, not ours to open, or not what the board says
         return fail(str(e))
-    except KeyboardInterrupt:
-        signal.signal(signal.SIGINT, signal.SIG_IGN)   # stopping already: a second Ctrl-C must not interrupt the exit
-        return 130
-
