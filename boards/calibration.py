@@ -29,11 +29,22 @@ def calibration_path_for(board_path: Path) -> Path:
 
 
 def parse_calibration(path: Path) -> tuple[dict, bytes]:
-    """(table, bytes) of a calibration file; ({}, b"") when there is none."""
+    """(table, bytes) of a calibration file; ({}, b"") when there is none. Something at
+    its path that is not a readable file (a directory, a dangling link) is an error
+    naming it: silently walking uncalibrated is worse."""
     path = Path(path)
-    if not path.is_file():
+    if not os.path.lexists(path):
         return {}, b""
-    data = path.read_bytes()
+    if not path.is_file():
+        what = "a link to nothing" if path.is_symlink() and not path.exists() else \
+            "a directory" if path.is_dir() else "not a regular file"
+        raise BoardError(f"{path}: the calibration file is {what}: remove it (then run polypod calibrate) "
+                         "or put the calibration file there")
+    try:
+        data = path.read_bytes()
+    except OSError as e:
+        raise BoardError(f"{path}: cannot read the calibration file ({e.strerror or e}): check its "
+                         "permissions (sudo?)") from None
     try:
         return tomllib.loads(data.decode("utf-8")), data
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:

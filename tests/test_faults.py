@@ -254,3 +254,33 @@ def test_every_mpr121_unplugged_early_in_cycle_1_gives_that_cycle_no_gamma(robot
     assert "gamma n/a (only" in line and "% of contact samples valid, 50 % needed)" in line
     assert cycles[0]["gamma"] is None and cycles[0]["contact_valid_share"] < 0.5
     assert summary["gamma_mean"] is None
+
+
+# ------------------------------------------------------------------ one calibration reader
+def hostile_calibration(tmp_path, kind):
+    board = tmp_path / "robot.toml"
+    board.write_text((boards.BOARDS_DIR / "centipede12.toml").read_text())
+    cal = tmp_path / "robot.calibration.toml"
+    if kind == "directory":
+        cal.mkdir()
+    elif kind == "dangling link":
+        cal.symlink_to(tmp_path / "gone.toml")
+    else:
+        cal.write_text(kind + "\n")
+    return board, cal
+
+
+@pytest.mark.parametrize("kind", ["meta = 5", 'meta = "x"', "directory", "dangling link"])
+@pytest.mark.parametrize("command", [["run", "--cycles", "1", "--terrain", "flat"], ["doctor"], ["calibrate", "zero"],
+                                     ["calibrate", "contacts"]])
+def test_every_command_refuses_a_calibration_file_that_is_not_one_naming_it(tmp_path, capsys, kind, command):
+    from polypod.cli import main
+    board, cal = hostile_calibration(tmp_path, kind)
+    code = main([*command, "--board", str(board)])
+    out = capsys.readouterr()
+    assert code != 0
+    said = [line for line in (out.out + out.err).splitlines() if str(cal) in line]
+    assert said and ("error" in said[0] or "FAIL" in said[0]), out
+    assert "Traceback" not in out.err and "not iterable" not in out.out + out.err
+    if command[0] != "doctor":
+        assert code == 2 and out.err.count("\n") == 1

@@ -52,12 +52,14 @@ def load_for_doctor(args) -> tuple[object | None, list[Finding]]:
         except boards.BoardError:
             return None, [fail(str(e))]
         cal = boards.calibration_path_for(path)
-        if not (cal.is_file() and str(e).startswith(str(cal))):
+        if not (os.path.lexists(cal) and str(e).startswith(str(cal))):
             return None, [fail(str(e), "edit the board file")]
         raw = tomllib.loads(path.read_text(encoding="utf-8"))
         for item in args.set:
             boards.apply_override(raw, item, str(path))
         board = boards.build_board(raw, str(path))
+        if not cal.is_file():        # a directory or a dangling link where the file should be
+            return board, [fail(str(e), f"remove {cal}, then run polypod calibrate zero and contacts")]
         return board, [fail(str(e), f"fix that entry, or move {cal} away and run polypod calibrate zero and "
                                     "contacts again")]
 
