@@ -284,3 +284,41 @@ def test_every_command_refuses_a_calibration_file_that_is_not_one_naming_it(tmp_
     assert "Traceback" not in out.err and "not iterable" not in out.out + out.err
     if command[0] != "doctor":
         assert code == 2 and out.err.count("\n") == 1
+
+
+# ------------------------------------------------------------------ outputs never overwrite inputs
+@pytest.mark.parametrize("target", ["board", "board by a link", "calibration", "calibration not yet written",
+                                    "terrain"])
+def test_telemetry_onto_an_input_is_refused_and_the_input_kept(tmp_path, capsys, target):
+    from polypod.cli import main
+    board = tmp_path / "robot.toml"
+    board.write_text((boards.BOARDS_DIR / "centipede12.toml").read_text())
+    cal = tmp_path / "robot.calibration.toml"
+    terrain = tmp_path / "ground.csv"
+    terrain.write_text("0,1\n1,0\n")
+    if target == "calibration":
+        cal.write_text("[offsets_deg]\nbody_yaw_1 = 1.5\n")
+    out = {"board": board, "calibration": cal, "calibration not yet written": cal, "terrain": terrain,
+           "board by a link": tmp_path / "link.toml"}[target]
+    if target == "board by a link":
+        out.symlink_to(board)
+    before = {p: p.read_bytes() for p in (board, cal, terrain) if p.exists()}
+    code = main(["run", "--board", str(board), "--terrain-file", str(terrain), "--cycles", "1",
+                 "--telemetry", str(out)])
+    err = capsys.readouterr().err
+    assert code == 2 and err.count("\n") == 1 and "--telemetry" in err and "overwritten" in err
+    assert {p: p.read_bytes() for p in (board, cal, terrain) if p.exists()} == before
+    assert cal.exists() == (target == "calibration")
+
+
+def test_plot_and_experiment_outputs_onto_their_inputs_are_refused(tmp_path, capsys):
+    from polypod.cli import main
+    tele = tmp_path / "gamma_av.png"            # a telemetry file named like one of plot's figures
+    tele.write_text('{"type":"header","legs":["L1"]}\n')
+    assert main(["plot", str(tele), "--out", str(tmp_path)]) == 2
+    assert "overwritten" in capsys.readouterr().err and tele.read_text().startswith('{"type"')
+    terrain = tmp_path / "ground.csv"
+    terrain.write_text("0,1\n1,0\n")
+    assert main(["experiment", "composite", "--sim", "kinematic", "--terrain-file", str(terrain),
+                 "--plot", str(terrain)]) == 2
+    assert "overwritten" in capsys.readouterr().err and terrain.read_text() == "0,1\n1,0\n"

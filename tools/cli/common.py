@@ -2,7 +2,9 @@
 from __future__ import annotations
 
 import logging
+import os
 import sys
+from pathlib import Path
 
 from polypod import boards
 
@@ -16,6 +18,32 @@ def add_board_options(p, default: str | None = "centipede12") -> None:
 
 def load(args) -> boards.Board:
     return boards.load_board(args.board, args.set)
+
+
+def board_inputs(board) -> dict[str, str]:
+    """The files a board reads: the board file and its calibration file (which need not
+    exist yet: an output there would become one)."""
+    return {"board file": str(board.path),
+            "calibration file": str(board.calibration_path or boards.calibration_path_for(Path(board.path)))}
+
+
+def _same_file(a: str, b: str) -> bool:
+    if os.path.realpath(a) == os.path.realpath(b):
+        return True
+    try:
+        return os.path.samefile(a, b)       # hard links, bind mounts
+    except OSError:
+        return False
+
+
+def refuse_overwrite(outputs: dict[str, str | None], inputs: dict[str, str | None]) -> None:
+    """An output (option -> path) that is one of the inputs (what -> path), resolved
+    through links, is refused before anything is opened: one line naming both."""
+    for option, out in outputs.items():
+        for what, path in inputs.items():
+            if out and path and _same_file(out, path):
+                raise ValueError(f"{option} {out} is the {what} ({path}): it would be overwritten; "
+                                 "write to another path")
 
 
 class _CurrentStream(logging.StreamHandler):

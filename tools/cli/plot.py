@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import os
 
+FIGURES = ("contact_map.png", "gamma_av.png")
+
 
 def register(sub) -> None:
     p = sub.add_parser("plot", help="draw the contact map and the gamma / A_v history of a run")
@@ -29,7 +31,10 @@ def _matplotlib():
 def plot_run(args) -> int:
     import numpy as np
 
+    from polypod.cli.common import refuse_overwrite
     from polypod.firmware.telemetry import read_telemetry
+    for out in (args.out, *(os.path.join(args.out, name) for name in FIGURES)):
+        refuse_overwrite({"--out": out}, {"telemetry file": args.telemetry})
     header, cycles, _ = read_telemetry(args.telemetry)
     if not header or not cycles:
         raise ValueError(f"{args.telemetry}: no header or no completed cycle; is it a polypod telemetry file?")
@@ -46,7 +51,7 @@ def plot_run(args) -> int:
     ax.set_xlabel("gait cycle")
     ax.set_title(f"sensed contact (black) — {header['board']}, {header.get('terrain') or 'hardware'}")
     fig.tight_layout()
-    contact_png = os.path.join(args.out, "contact_map.png")
+    contact_png = os.path.join(args.out, FIGURES[0])
     fig.savefig(contact_png, dpi=120)
     plt.close(fig)
 
@@ -61,7 +66,7 @@ def plot_run(args) -> int:
     ax2.set_ylabel("A_v applied (deg)", color="tab:red")
     ax1.set_title(f"contact ratio and vertical amplitude — controller {header.get('controller')}")
     fig.tight_layout()
-    gamma_png = os.path.join(args.out, "gamma_av.png")
+    gamma_png = os.path.join(args.out, FIGURES[1])
     fig.savefig(gamma_png, dpi=120)
     plt.close(fig)
     print(contact_png)

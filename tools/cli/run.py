@@ -9,7 +9,7 @@ import signal
 import sys
 import time
 
-from polypod.cli.common import add_board_options, load, setup_logging
+from polypod.cli.common import add_board_options, board_inputs, load, refuse_overwrite, setup_logging
 
 DEFAULT_TERRAIN = "rugose:0.32"
 
@@ -87,6 +87,9 @@ def run(args) -> int:
                          "with --hardware (on the robot a jammed joint always stops it: the servos need it)")
     if args.cycles < 0:
         raise ValueError("--cycles must be >= 0 (0 = until stopped)")
+    spec = terrain_spec(args) or ""
+    refuse_overwrite({"--telemetry": args.telemetry},
+                     {**board_inputs(board), "terrain file": spec[5:] if spec.startswith("file:") else None})
     log = setup_logging(args.log_level, cycles_to_stderr=args.json)
     controller = make_controller(board, args.controller)
     video.prepare(args)

@@ -348,6 +348,8 @@ def experiment(args) -> int:
         args.trials = PAPER_TRIALS.get(args.name, 10)
     if args.trials < 1 or (args.cycles is not None and args.cycles <= 0):
         raise ValueError("--trials must be >= 1 and --cycles > 0")
+    from polypod.cli.common import refuse_overwrite
+    refuse_overwrite({"--plot": args.plot}, {"terrain file": args.terrain_file})
     args.legs = args.legs or PAPER_LEGS.get(args.name, "8,12")
     if any(x not in ("8", "12") for x in args.legs.split(",")):
         raise ValueError("--legs takes 8, 12 or 8,12")
