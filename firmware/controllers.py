@@ -25,10 +25,13 @@ CONTROLLERS: dict[str, type[AmplitudeController]] = {
 def make_controller(board, spec: str | None = None) -> AmplitudeController:
     """`feedback`, `open`, `open:DEG` or any registered mode; default: the board's mode."""
     spec = spec or board.controller.mode
-    name, _, arg = spec.partition(":")
+    name, sep, arg = spec.partition(":")
     if name not in CONTROLLERS:
         raise ValueError(f"--controller {spec}: unknown mode; choose one of: "
                          + ", ".join(sorted(CONTROLLERS)) + " (open takes open:DEG)")
+    if name == "open" and sep and not arg.strip():
+        raise ValueError(f"--controller {spec}: give the amplitude, e.g. open:20 (degrees, "
+                         f"0..{math.degrees(board.controller.a_v_max_rad):g}), or plain open for the board's start A_v")
     if name == "open" and arg:
         try:
             deg = float(arg)
@@ -37,6 +40,6 @@ def make_controller(board, spec: str | None = None) -> AmplitudeController:
         if not 0 <= deg <= math.degrees(board.controller.a_v_max_rad) + 1e-9:
             raise ValueError(f"--controller {spec}: A_v must be within 0..{math.degrees(board.controller.a_v_max_rad):g} deg")
         return OpenLoop(board, math.radians(deg))
-    if arg:
+    if sep:
         raise ValueError(f"--controller {spec}: mode {name} takes no argument")
     return CONTROLLERS[name](board)

@@ -315,5 +315,6 @@ def test_cli_errors_are_one_line_and_exit_2(tmp_path, capsys):
     bad.write_text("x\n")
     rc, _, err = _run(["model", "speed", "--slip-file", str(bad)], capsys)
     assert rc == 2 and len(err.strip().splitlines()) == 1
-    rc, _, err = _run(["model", "speed", "--gamma", "1.5"], capsys)
-    assert rc == 2 and "gamma" in err
+    with pytest.raises(SystemExit) as refused:           # refused at parse time: a ratio is 0..1
+        _run(["model", "speed", "--gamma", "1.5"], capsys)
+    assert refused.value.code == 2 and "--gamma" in capsys.readouterr().err

@@ -19,7 +19,13 @@ EXIT_INTERRUPTED = 130
 def build_parser():
     import argparse
     import importlib
-    parser = argparse.ArgumentParser(prog="polypod", description="Firmware for centipede-like multi-legged robots.")
+
+    class Parser(argparse.ArgumentParser):
+        """A refused option is one line naming it and where the ranges are (subcommands inherit this)."""
+
+        def error(self, message):
+            self.exit(EXIT_USAGE, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+    parser = Parser(prog="polypod", description="Firmware for centipede-like multi-legged robots.")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
     for name in COMMANDS:
@@ -49,7 +55,10 @@ def _main(argv: list[str] | None) -> int:
 
     from polypod.boards import BoardError
     from polypod.hal.interfaces import HalConfigError
-    args = build_parser().parse_args(argv)
+    try:
+        args = build_parser().parse_args(argv)
+    except SystemExit as e:               # --help (0) or a refused option (2): the code, not an exception
+        return e.code if isinstance(e.code, int) else EXIT_USAGE
     try:
         return args.func(args)
     except BrokenPipeError:

@@ -21,7 +21,8 @@ from dataclasses import replace
 from datetime import datetime
 
 from polypod.boards import MAX_OFFSET_DEG, write_calibration
-from polypod.cli.common import add_board_options, load
+from polypod.boards.servos import AX_BAUD_CODES, XL_BAUD_CODES
+from polypod.cli.common import add_board_options, load, number
 from polypod.hal.dynamixel_scan import KNOWN_SERVO_WAIT_MS, combos, duplicates, find, patient, ping_known
 
 MIN_SEPARATION_COUNTS = 20  # lifted minimum - standing maximum below this: refused
@@ -506,6 +507,10 @@ def _guard(fn):
     return run
 
 
+SERVO_BAUDS = sorted(set(AX_BAUD_CODES) | set(XL_BAUD_CODES))     # the rates a servo can be set to
+TIMEOUT_MS = number(0, 10000, lo_open=True)
+
+
 def register(sub) -> None:
     p = sub.add_parser("calibrate", help="find, renumber and set up servos; zero joints; calibrate toes",
                        description="Calibrate the robot step by step (README, On the robot). Every step is safe "
@@ -515,25 +520,27 @@ def register(sub) -> None:
 
     s = steps.add_parser("scan", help="list every servo on a port (all bauds, both protocols)")
     s.add_argument("--port", required=True, help="serial device, e.g. /dev/ttyUSB0")
-    s.add_argument("--baud", type=int, action="append", default=None, help="only this baud (repeatable)")
+    s.add_argument("--baud", type=int, action="append", default=None, choices=SERVO_BAUDS, metavar="BAUD",
+                   help="only this baud (repeatable): one a servo can have, " + ", ".join(map(str, SERVO_BAUDS)))
     s.add_argument("--protocol", type=int, choices=(1, 2), action="append", default=None,
                    help="only this protocol (repeatable)")
     s.add_argument("--max-id", type=_id_type, default=253, metavar="0..253",
                    help="highest ID to ping (default 253)")
-    s.add_argument("--timeout-ms", type=float, default=None, help="reply timeout per ping (default: from the baud)")
+    s.add_argument("--timeout-ms", type=TIMEOUT_MS, default=None,
+                   help="reply timeout per ping, more than 0 and at most 10000 ms (default: from the baud)")
     s.set_defaults(func=_guard(scan_cmd))
 
     s = steps.add_parser("set-id", help="renumber one servo, never onto a used ID")
     s.add_argument("--port", required=True, help="serial device, e.g. /dev/ttyUSB0")
     s.add_argument("--from", dest="from_id", type=_id_type, required=True, metavar="ID", help="its ID now")
     s.add_argument("--to", dest="to_id", type=_id_type, required=True, metavar="ID", help="its new ID (0..252)")
-    s.add_argument("--timeout-ms", type=float, default=None, help=argparse_hidden())
+    s.add_argument("--timeout-ms", type=TIMEOUT_MS, default=None, help=argparse_hidden())
     s.add_argument("--yes", action="store_true", help="do not ask for confirmation")
     s.set_defaults(func=_guard(set_id_cmd))
 
     s = steps.add_parser("setup", help="the board's servo settings and baud rate")
     add_board_options(s, default=None)
-    s.add_argument("--timeout-ms", type=float, default=None, help=argparse_hidden())
+    s.add_argument("--timeout-ms", type=TIMEOUT_MS, default=None, help=argparse_hidden())
     s.add_argument("--yes", action="store_true", help="do not ask for confirmation")
     s.set_defaults(func=_guard(setup_cmd))
 
@@ -544,15 +551,16 @@ def register(sub) -> None:
 
     s = steps.add_parser("contacts", help="per-leg toe thresholds from lifted and standing readings")
     add_board_options(s, default=None)
-    s.add_argument("--samples", type=int, default=CONTACT_SAMPLES,
-                   help=f"readings per state (default {CONTACT_SAMPLES})")
+    s.add_argument("--samples", type=number(1, 10000, integer=True), default=CONTACT_SAMPLES,
+                   help=f"readings per state, 1..10000 (default {CONTACT_SAMPLES})")
     s.add_argument("--yes", action="store_true", help=argparse_hidden())
     s.set_defaults(func=_guard(contacts_cmd))
 
     s = steps.add_parser("check", help="live view of joint angles, contacts and servo health")
     add_board_options(s, default=None)
     s.add_argument("--once", action="store_true", help="print one frame and exit (1 if anything is wrong)")
-    s.add_argument("--interval", type=float, default=CHECK_INTERVAL_S, help="seconds between frames")
+    s.add_argument("--interval", type=number(0.01, 60), default=CHECK_INTERVAL_S,
+                   help="seconds between frames, 0.01..60")
     s.set_defaults(func=_guard(check_cmd))
 
 

@@ -9,6 +9,29 @@ from pathlib import Path
 from polypod import boards
 
 
+def number(lo: float, hi: float, integer: bool = False, lo_open: bool = False):
+    """An argparse `type` for a numeric option with a documented range: NaN, infinity,
+    a fraction where a whole number is meant and anything outside lo..hi (lo excluded
+    with `lo_open`) are refused at parse time, naming the range."""
+    import argparse
+    import math
+    span = f"{'more than' if lo_open else 'from'} {lo:g} {'and at most' if lo_open else 'to'} {hi:g}"
+
+    def parse(text: str):
+        try:
+            v = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not a number; give {span}") from None
+        if not math.isfinite(v) or (integer and v != int(v)):
+            raise argparse.ArgumentTypeError(f"{text!r} is not {'a whole number' if integer else 'a finite number'}"
+                                             f"; give {span}")
+        if v < lo or v > hi or (lo_open and v == lo):
+            raise argparse.ArgumentTypeError(f"{text} is out of range; give {span}")
+        return int(v) if integer else v
+    parse.__name__ = "whole number" if integer else "number"
+    return parse
+
+
 def add_board_options(p, default: str | None = "centipede12") -> None:
     p.add_argument("--board", default=default, required=default is None,
                    help="board name (" + ", ".join(boards.board_names()) + ") or path to a .toml file")

@@ -5,14 +5,16 @@ import csv
 import math
 import sys
 
-from polypod.cli.common import add_board_options, load
+from polypod.cli.common import add_board_options, load, number
 
 
 def register(sub) -> None:
     p = sub.add_parser("gait", help="print one gait cycle of targets as CSV")
     add_board_options(p)
-    p.add_argument("--a-v-deg", type=float, default=None, help="vertical amplitude (default: the board's start A_v)")
-    p.add_argument("--rate-hz", type=float, default=None, help="sample rate (default: the board's loop rate)")
+    p.add_argument("--a-v-deg", type=number(0, 50), default=None,
+                   help="vertical amplitude, 0..50 deg (default: the board's start A_v)")
+    p.add_argument("--rate-hz", type=number(1, 1000), default=None,
+                   help="sample rate, 1..1000 Hz (default: the board's loop rate)")
     p.set_defaults(func=gait)
 
 

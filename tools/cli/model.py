@@ -26,19 +26,22 @@ import numpy as np
 from polypod import boards
 from polypod.firmware.contact_model import ContactModel
 from polypod.lab import speed_model
-from polypod.cli.common import add_board_options
+from polypod.cli.common import add_board_options, number
 
 EXIT_USAGE = 2
 
 
-def _floats(text: str) -> list[float]:
-    try:
-        values = [float(s) for s in text.split(",") if s.strip()]
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r}: expected comma-separated numbers, e.g. 0,0.17,0.32") from None
-    if not values or not all(math.isfinite(v) for v in values):
-        raise argparse.ArgumentTypeError(f"{text!r}: expected comma-separated finite numbers")
-    return values
+def _floats(lo: float, hi: float):
+    """Comma-separated finite numbers, each within lo..hi."""
+    def parse(text: str) -> list[float]:
+        try:
+            values = [float(s) for s in text.split(",") if s.strip()]
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r}: expected comma-separated numbers, e.g. 0,0.17,0.32") from None
+        if not values or not all(math.isfinite(v) and lo <= v <= hi for v in values):
+            raise argparse.ArgumentTypeError(f"{text!r}: expected comma-separated numbers from {lo:g} to {hi:g}")
+        return values
+    return parse
 
 
 def register(subparsers) -> None:
@@ -47,19 +50,24 @@ def register(subparsers) -> None:
     sub.required = True
     g = sub.add_parser("gamma", help="Model 2: gamma, P_loss and P_e over rugosity x vertical amplitude")
     add_board_options(g)
-    g.add_argument("--rg", type=_floats, default=[0.0, 0.17, 0.32], help="rugosities R_g (default 0,0.17,0.32)")
-    g.add_argument("--a-v-deg", type=_floats, default=[0.0, 10.0, 20.0, 30.0, 40.0, 50.0],
-                   help="vertical amplitudes A_v in degrees (default 0,10,...,50)")
-    g.add_argument("--samples", type=int, default=64, help="stance samples per leg (default 64)")
+    g.add_argument("--rg", type=_floats(0, 1), default=[0.0, 0.17, 0.32],
+                   help="rugosities R_g, each 0..1 (default 0,0.17,0.32)")
+    g.add_argument("--a-v-deg", type=_floats(0, 50), default=[0.0, 10.0, 20.0, 30.0, 40.0, 50.0],
+                   help="vertical amplitudes A_v in degrees, each 0..50 (default 0,10,...,50)")
+    g.add_argument("--samples", type=number(1, 10000, integer=True), default=64,
+                   help="stance samples per leg, 1..10000 (default 64)")
     g.add_argument("--json", action="store_true", help="print JSON instead of a table")
     s = sub.add_parser("speed", help="Model 1: the band of v / v_open consistent with each gamma")
     add_board_options(s)
-    s.add_argument("--gamma", type=_floats, default=[0.0, 0.2, 0.5, 0.8, 1.0], help="contact ratios (default 0,0.2,0.5,0.8,1)")
+    s.add_argument("--gamma", type=_floats(0, 1), default=[0.0, 0.2, 0.5, 0.8, 1.0],
+                   help="contact ratios, each 0..1 (default 0,0.2,0.5,0.8,1)")
     s.add_argument("--slip-file", default=None, metavar="CSV", help="measured slip angles, one in degrees per line")
-    s.add_argument("--bins", type=int, default=36, help="slip-angle bins over 360 degrees (default 36)")
-    s.add_argument("--k", type=float, default=None, help="k = mu F_w / (C v_open) (default: from the board geometry)")
-    s.add_argument("--v-open-blc", type=float, default=None,
-                   help="flat-ground speed in body lengths a cycle for k (default: kinematic steady state)")
+    s.add_argument("--bins", type=number(1, 3600, integer=True), default=36,
+                   help="slip-angle bins over 360 degrees, 1..3600 (default 36)")
+    s.add_argument("--k", type=number(0, 1e6, lo_open=True), default=None,
+                   help="k = mu F_w / (C v_open), > 0 (default: from the board geometry)")
+    s.add_argument("--v-open-blc", type=number(0, 10, lo_open=True), default=None,
+                   help="flat-ground speed in body lengths a cycle for k, > 0 and <= 10 (default: kinematic steady state)")
     s.add_argument("--json", action="store_true", help="print JSON instead of a table")
     p.set_defaults(func=handler)
 

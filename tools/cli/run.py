@@ -9,9 +9,10 @@ import signal
 import sys
 import time
 
-from polypod.cli.common import add_board_options, board_inputs, load, refuse_overwrite, setup_logging
+from polypod.cli.common import add_board_options, board_inputs, load, number, refuse_overwrite, setup_logging
 
 DEFAULT_TERRAIN = "rugose:0.32"
+MAX_CYCLES = 10_000     # a bounded run keeps every cycle record in memory; longer: 0 (until stopped)
 
 
 def register(sub) -> None:
@@ -25,8 +26,10 @@ def register(sub) -> None:
                    help="flat | rugose:RG | composite:RG1@CM,RG2@CM,...,RGk | file:PATH (default rugose:0.32)")
     p.add_argument("--terrain-file", default=None, metavar="CSV", help="a measured height grid (same as --terrain file:CSV)")
     p.add_argument("--controller", default=None, help="feedback | open:DEG | model | seek (default: the board's mode)")
-    p.add_argument("--cycles", type=float, default=7, help="gait cycles to walk; 0 = until stopped (default 7)")
-    p.add_argument("--seed", type=int, default=0, help="terrain and sensor-noise seed (simulators)")
+    p.add_argument("--cycles", type=number(0, MAX_CYCLES, integer=True), default=7,
+                   help=f"gait cycles to walk, a whole number 0..{MAX_CYCLES}; 0 = until stopped (default 7)")
+    p.add_argument("--seed", type=number(0, 2**32 - 1, integer=True), default=0,
+                   help="terrain and sensor-noise seed (simulators), 0..4294967295")
     p.add_argument("--telemetry", default=None, metavar="PATH", help="write JSON-lines telemetry here")
     p.add_argument("--realtime", action="store_true", help="pace the simulator to the wall clock")
     p.add_argument("--stall", choices=("stop", "count"), default="stop",
@@ -85,8 +88,6 @@ def run(args) -> int:
                           or args.stall != "stop"):
         raise ValueError("--terrain, --terrain-file, --sim, --realtime and --stall are simulator options; drop them "
                          "with --hardware (on the robot a jammed joint always stops it: the servos need it)")
-    if args.cycles < 0:
-        raise ValueError("--cycles must be >= 0 (0 = until stopped)")
     spec = terrain_spec(args) or ""
     refuse_overwrite({"--telemetry": args.telemetry},
                      {**board_inputs(board), "terrain file": spec[5:] if spec.startswith("file:") else None})
