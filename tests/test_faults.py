@@ -322,3 +322,36 @@ def test_plot_and_experiment_outputs_onto_their_inputs_are_refused(tmp_path, cap
     assert main(["experiment", "composite", "--sim", "kinematic", "--terrain-file", str(terrain),
                  "--plot", str(terrain)]) == 2
     assert "overwritten" in capsys.readouterr().err and terrain.read_text() == "0,1\n1,0\n"
+
+
+# ------------------------------------------------------------------ numbers that cannot be meant
+@pytest.mark.parametrize("argv,names", [
+    (["run", "--cycles", "nan"], ["--cycles", "0 to 10000"]),
+    (["run", "--cycles", "inf"], ["--cycles"]),
+    (["run", "--cycles", "0.5"], ["--cycles", "whole number"]),
+    (["run", "--cycles", "-1"], ["--cycles", "out of range"]),
+    (["run", "--seed", "-3"], ["--seed"]),
+    (["run", "--controller", "open:", "--cycles", "1"], ["open:", "open:20"]),
+    (["run", "--set", "loop.rate_hz=0.001"], ["loop.rate_hz", "from 1 to 1000 Hz"]),
+    (["run", "--set", "gait.period_s=inf"], ["gait.period_s", "finite"]),
+    (["gait", "--rate-hz", "nan"], ["--rate-hz", "1 to 1000"]),
+    (["gait", "--a-v-deg", "1e9"], ["--a-v-deg"]),
+    (["calibrate", "scan", "--port", "/dev/null", "--baud", "12345"], ["--baud", "57600", "1000000"]),
+    (["calibrate", "scan", "--port", "/dev/null", "--timeout-ms", "0"], ["--timeout-ms", "more than 0"]),
+    (["calibrate", "scan", "--port", "/dev/null", "--timeout-ms", "-5"], ["--timeout-ms"]),
+    (["calibrate", "set-id", "--port", "/dev/null", "--from", "1", "--to", "2", "--timeout-ms", "nan"],
+     ["--timeout-ms"]),
+    (["calibrate", "contacts", "--board", "centipede12", "--samples", "0"], ["--samples"]),
+    (["model", "gamma", "--samples", "1e12"], ["--samples"]),
+    (["model", "speed", "--bins", "0"], ["--bins"]),
+    (["experiment", "composite", "--cycles", "nan"], ["--cycles"]),
+    (["experiment", "composite", "--workers", "0"], ["--workers"]),
+    (["experiment", "composite", "--seed", "-1"], ["--seed"]),
+    (["sim-study", "--seeds", "1e9"], ["--seeds"]),
+])
+def test_numbers_that_cannot_be_meant_are_refused_at_parse_time(capsys, argv, names):
+    from polypod.cli import main
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "Traceback" not in err, err
+    assert all(n in err for n in names), err

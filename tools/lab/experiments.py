@@ -321,15 +321,19 @@ def _default_sim() -> str:
 
 
 def register(sub) -> None:
+    from polypod.cli.common import number
     p = sub.add_parser("experiment", help="repeat one of the paper's experiments on a simulator",
                        description="Experiments: " + ", ".join(EXPERIMENTS))
     p.add_argument("name", choices=sorted(EXPERIMENTS))
     p.add_argument("--sim", choices=("kinematic", "physics"), default=None,
                    help="simulator (default: physics when mujoco is installed)")
-    p.add_argument("--trials", type=int, default=None, help="trials per condition (default: the paper's)")
-    p.add_argument("--cycles", type=float, default=None, help="gait cycles per trial (default: the paper's)")
+    p.add_argument("--trials", type=number(1, 1000, integer=True), default=None,
+                   help="trials per condition, 1..1000 (default: the paper's)")
+    p.add_argument("--cycles", type=number(0, 1000, lo_open=True), default=None,
+                   help="gait cycles per trial, > 0 and <= 1000 (default: the paper's)")
     p.add_argument("--legs", default=None, help="robots to run: 8, 12 or 8,12 (default: the paper's)")
-    p.add_argument("--seed", type=int, default=1, help="first terrain seed; trial j uses seed + j")
+    p.add_argument("--seed", type=number(0, 2**31, integer=True), default=1,
+                   help="first terrain seed, 0..2147483648; trial j uses seed + j")
     runner.add_options(p)
     p.add_argument("--terrain-file", default=None, metavar="CSV", help="run on a measured height grid instead")
     p.add_argument("--json", action="store_true")

@@ -182,6 +182,7 @@ def handler(args) -> int:
 
 
 def register(subparsers) -> None:
+    from polypod.cli.common import number
     p = subparsers.add_parser("sim-study", help="physics-simulator parameter study (speed and gamma against A_v)",
                               description=__doc__.split("\n\n")[1] if __doc__ else None)
     p.add_argument("--sample", type=int, default=0, metavar="N",
@@ -189,8 +190,10 @@ def register(subparsers) -> None:
     from polypod.cli.identify import add_sample_arguments
     add_sample_arguments(p)
     p.add_argument("--board", default="centipede12", help="board name or .toml path (default centipede12)")
-    p.add_argument("--seeds", type=int, default=20, help="rough-terrain seeds per condition (default 20)")
-    p.add_argument("--cycles", type=float, default=3.0, help="gait cycles per trial (default 3)")
+    p.add_argument("--seeds", type=number(1, 1000, integer=True), default=20,
+                   help="rough-terrain seeds per condition, 1..1000 (default 20)")
+    p.add_argument("--cycles", type=number(0, 1000, lo_open=True), default=3.0,
+                   help="gait cycles per trial, > 0 and <= 1000 (default 3)")
     p.add_argument("--a-v", default="", help="comma-separated A_v in degrees (default 0,20,40)")
     p.add_argument("--cases", metavar="TERRAIN", default="",
                    help="instead of the study: where contact is lost on TERRAIN (e.g. rugose:0.32), stance samples "
