@@ -309,6 +309,8 @@ def test_telemetry_onto_an_input_is_refused_and_the_input_kept(tmp_path, capsys,
     assert code == 2 and err.count("\n") == 1 and "--telemetry" in err and "overwritten" in err
     assert {p: p.read_bytes() for p in (board, cal, terrain) if p.exists()} == before
     assert cal.exists() == (target == "calibration")
+    assert main(["run", "--board", str(board), "--cycles", "1", "--snapshot", str(board)]) == 2
+    assert "--snapshot" in capsys.readouterr().err and board.read_bytes() == before[board]
 
 
 def test_plot_and_experiment_outputs_onto_their_inputs_are_refused(tmp_path, capsys):

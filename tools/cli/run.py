@@ -89,7 +89,7 @@ def run(args) -> int:
         raise ValueError("--terrain, --terrain-file, --sim, --realtime and --stall are simulator options; drop them "
                          "with --hardware (on the robot a jammed joint always stops it: the servos need it)")
     spec = terrain_spec(args) or ""
-    refuse_overwrite({"--telemetry": args.telemetry},
+    refuse_overwrite({"--telemetry": args.telemetry, "--video": args.video, "--snapshot": args.snapshot},
                      {**board_inputs(board), "terrain file": spec[5:] if spec.startswith("file:") else None})
     log = setup_logging(args.log_level, cycles_to_stderr=args.json)
     controller = make_controller(board, args.controller)
