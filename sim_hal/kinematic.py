@@ -79,7 +79,7 @@ import math
 from dataclasses import dataclass, replace
 
 from polypod.boards.servos import MODELS
-from polypod.hal.interfaces import ContactReading, Hal, contact_state
+from polypod.hal.interfaces import ContactReading, Hal, HalFault, contact_state
 from polypod.sim.clock import VirtualClock
 from polypod.sim.counts import ToeCounts
 from polypod.sim.terrain import Terrain, make_terrain
@@ -151,6 +151,9 @@ def _solve3(h, g):
             (c02 * g0 + c12 * g1 + c22 * g2) * inv)
 
 
+MAX_BACKTRACKS = 40
+
+
 def balance_velocity(points, v0, eps2: float, lever2_m2: float) -> tuple[float, float, float]:
     """Planar velocity (vx, vy, omega) of a frame at which the regularised Coulomb friction
     of its contact points balances (net force and torque zero).
@@ -206,12 +209,12 @@ def balance_velocity(points, v0, eps2: float, lever2_m2: float) -> tuple[float, 
         # linear and a full Newton step overshoots; shorten it by quadratic interpolation
         slope = grad[0] * dx + grad[1] * dy + grad[2] * dw
         t = 1.0
-        while True:
+        for _ in range(MAX_BACKTRACKS):            # t falls at least 2x a pass: 1e-6 within 20
             d_new, g_new, h_new = evaluate(vx + t * dx, vy + t * dy, w + t * dw)
             if d_new <= d_old + 1e-4 * t * slope or t < 1e-6:
                 break
             t_q = -slope * t * t / (2.0 * (d_new - d_old - slope * t))
-            t = min(max(t_q, 0.1 * t), 0.5 * t)
+            t = min(max(t_q, 0.1 * t), 0.5 * t) if math.isfinite(t_q) else 0.5 * t
         vx, vy, w = vx + t * dx, vy + t * dy, w + t * dw
         d_old, grad, hess = d_new, g_new, h_new
     return vx, vy, w
@@ -355,6 +358,9 @@ class KinematicSim(Hal):
         self._world_points()
         self._vertical()
         self._balance(old, new, dt)
+        if not math.isfinite(self.x_m + self.y_m + self.heading_rad + sum(self.sag)):
+            raise HalFault(f"kinematic simulator: the body pose is no longer a number at t = {self.t_s:.2f} s "
+                           "(terrain or parameters beyond what it models)", "simulator")
 
     def _chain(self) -> list[tuple[float, float, float]]:
         """Head-frame (x, y) of every toe then every belly point, and each toe's forward

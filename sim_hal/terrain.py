@@ -23,6 +23,8 @@ from dataclasses import dataclass
 import numpy as np
 
 BLOCK_M = 0.10          # paper: 10 cm x 10 cm blocks
+MAX_HEIGHT_CM = 100.0   # a terrain file's block heights are within +-1 m (the robot stands 10 cm tall)
+META_RANGE_CM = {"block_cm": (1.0, 100.0), "origin_x_cm": (-1e5, 1e5), "origin_y_cm": (-1e5, 1e5)}
 SIGMA_PER_RG_M = 0.15   # paper: sigma of adjacent differences = 15 R_g cm
 CHUNK = 32              # blocks per chunk side
 MAX_CHUNKS = 64         # chunks kept (3.2 m x 3.2 m each): a walk regenerates the rest on demand
@@ -122,9 +124,10 @@ class HeightGrid:
                     if s.startswith("#"):
                         if "=" in s:
                             k, v = (p.strip() for p in s[1:].split("=", 1))
-                            meta[k] = self._number(v, lineno, k)
+                            meta[k] = self._number(v, lineno, k, *META_RANGE_CM.get(k, (-math.inf, math.inf)))
                         continue
-                    rows.append([self._number(c, lineno, "height") for c in next(csv.reader([s]))])
+                    rows.append([self._number(c, lineno, "height", -MAX_HEIGHT_CM, MAX_HEIGHT_CM)
+                                 for c in next(csv.reader([s]))])
         except OSError as e:
             raise TerrainError(f"{path}: cannot read terrain file ({e.strerror}); check the path") from None
         if not rows or any(len(r) != len(rows[0]) for r in rows):
@@ -133,8 +136,6 @@ class HeightGrid:
             if k not in ("block_cm", "origin_x_cm", "origin_y_cm"):
                 raise TerrainError(f"{path}: unknown header {k!r}; allowed: block_cm, origin_x_cm, origin_y_cm")
         self.block_m = meta.get("block_cm", 10.0) / 100.0
-        if self.block_m <= 0:
-            raise TerrainError(f"{path}: block_cm must be > 0")
         self.h = np.array(rows, dtype=float) / 100.0
         b_cm = self.block_m * 100.0
         n_cols = self.h.shape[1]
@@ -147,13 +148,16 @@ class HeightGrid:
             raise TerrainError(f"{self.path}: {key} = {cm:g} is not a whole number of blocks ({b_cm:g} cm)")
         return k
 
-    def _number(self, text: str, lineno: int, key: str) -> float:
+    def _number(self, text: str, lineno: int, key: str, lo: float, hi: float) -> float:
         try:
             v = float(text)
         except ValueError:
             raise TerrainError(f"{self.path}:{lineno}: {key} {text!r} is not a number (heights in cm)") from None
         if not math.isfinite(v):
             raise TerrainError(f"{self.path}:{lineno}: {key} must be finite")
+        if not lo <= v <= hi:
+            raise TerrainError(f"{self.path}:{lineno}: {key} {text} cm is not physical for this robot; "
+                               f"give {lo:g} to {hi:g} cm")
         return v
 
     def block(self, ix: int, iy: int) -> float:

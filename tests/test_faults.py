@@ -357,3 +357,46 @@ def test_numbers_that_cannot_be_meant_are_refused_at_parse_time(capsys, argv, na
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "Traceback" not in err, err
     assert all(n in err for n in names), err
+
+
+# ------------------------------------------------------------------ the simulator never hangs
+def test_a_terrain_file_beyond_one_metre_is_refused_naming_the_line(tmp_path, capsys):
+    from polypod.cli import main
+    f = tmp_path / "absurd.csv"
+    f.write_text("0,0\n1e200,-1e200\n")
+    assert main(["run", "--terrain-file", str(f), "--cycles", "1"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and f"{f}:2" in err and "-100 to 100 cm" in err
+
+
+SIM_CHILD = r'''
+import math, sys
+from polypod import boards
+from polypod.firmware.controllers import make_controller
+from polypod.firmware.runtime import Firmware
+from polypod.sim.kinematic import KinematicSim, balance_velocity
+from polypod.sim.terrain import make_terrain
+
+# the velocity balance on absurd loads (what +-1e200 cm blocks gave): returns, whatever it returns
+balance_velocity([(0.1, 0.0, 1e200, -1e200, 1e200), (-0.1, 0.05, -1e200, 1e200, 1e200)], (0.0, 0.0, 0.0), 1e-6, 0.25)
+# a terrain grid past the file check (heights set after loading): the walk is a fault, not a hang
+open(sys.argv[1], "w").write("0,0,0,0\n" * 30)
+terrain = make_terrain("file:" + sys.argv[1])
+terrain.grid.h[:] = 1e200
+terrain.grid.h[::2] = -1e200
+board = boards.load_board("centipede12", ["gait.period_s=1", "loop.rate_hz=50"])
+res = Firmware(board, KinematicSim(board, terrain), make_controller(board, "open:20")).run(cycles=3)
+print(res.exit_code, res.stop_reason)
+'''
+
+
+def test_a_non_finite_simulator_state_is_a_fault_and_no_loop_spins_forever(tmp_path, cli_env):
+    import subprocess
+    import sys
+    script = tmp_path / "sim.py"
+    script.write_text(SIM_CHILD)
+    r = subprocess.run([sys.executable, str(script), str(tmp_path / "flat.csv")], env=cli_env, capture_output=True,
+                       text=True, timeout=60)                  # before: 100 % CPU for ever
+    assert r.returncode == 0, r.stderr
+    code, reason = r.stdout.strip().split(" ", 1)
+    assert code == "3" and "kinematic simulator" in reason and "no longer a number" in reason
