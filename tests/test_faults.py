@@ -215,7 +215,12 @@ def test_ctrl_c_while_the_command_line_is_built_is_exit_130_not_a_traceback(monk
     real = importlib.import_module
     monkeypatch.setattr(importlib, "import_module",
                         lambda name, *a: Interrupted() if name == "polypod.cli.gait" else real(name, *a))
-    assert cli.main(["gait"]) == 130
+    import signal
+    before = signal.getsignal(signal.SIGINT)
+    try:
+        assert cli.main(["gait"]) == 130
+    finally:
+        signal.signal(signal.SIGINT, before)      # main ignores a second Ctrl-C on its way out
     assert capsys.readouterr().err == "\npolypod: interrupted\n"
 
 
