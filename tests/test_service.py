@@ -254,12 +254,15 @@ def test_udev_rule_sets_ftdi_latency_to_1_ms():
 
 # ---------------------------------------------------------------- install
 @pytest.fixture
-def fake_polypod(tmp_path) -> Path:
-    exe = tmp_path / "bin" / "polypod"
-    exe.parent.mkdir()
-    exe.write_text("#!/bin/sh\nexit 0\n")
-    exe.chmod(0o755)
-    return exe
+def fake_polypod() -> Path:
+    """An executable outside /tmp (the unit's PrivateTmp=yes hides /tmp: install refuses it)."""
+    import tempfile
+    with tempfile.TemporaryDirectory(dir="/dev/shm", prefix="polypod-test-") as d:
+        exe = Path(d) / "bin" / "polypod"
+        exe.parent.mkdir()
+        exe.write_text("#!/bin/sh\nexit 0\n")
+        exe.chmod(0o755)
+        yield exe
 
 
 def test_install_into_a_root_and_systemd_analyze_verify(tmp_path, fake_polypod, capsys):
@@ -385,3 +388,26 @@ def test_a_bad_board_is_refused_before_any_file(tmp_path, fake_polypod):
                               "--exec", str(fake_polypod)])
     assert not root.exists()
 
+
+
+@pytest.mark.parametrize("where", ["/tmp/venv/bin/polypod", "/var/tmp/polypod/bin/polypod"])
+def test_a_polypod_under_tmp_is_refused_naming_private_tmp(tmp_path, where):
+    with pytest.raises(service_cmd.InstallError, match="PrivateTmp=yes") as e:
+        run_cli(service_cmd, ["service", "install", "--board", "centipede8", "--root", str(tmp_path / "r"),
+                              "--exec", where])
+    assert where in str(e.value) and "\n" not in str(e.value) and not (tmp_path / "r").exists()
+
+
+def test_invoked_by_its_absolute_path_with_polypod_not_on_path_the_unit_runs_it(tmp_path, cli_env):
+    polypod = Path(sys.executable).parent / "polypod"          # this venv's console script
+    env = {**cli_env, "PATH": "/usr/bin:/bin"}                  # no venv on PATH
+    assert subprocess.run(["sh", "-c", "command -v polypod"], env=env, capture_output=True).returncode != 0
+    r = subprocess.run([str(polypod), "service", "install", "--board", "centipede8", "--root", str(tmp_path / "r")],
+                       env=env, capture_output=True, text=True, timeout=60)
+    if str(polypod.resolve()).startswith(tuple(prefix for prefix, _ in service_cmd.HIDDEN)):
+        # a checkout under /tmp or /home: found, and refused for the sandbox, not "not on PATH"
+        assert r.returncode == 2 and f"{polypod}: the service cannot run" in r.stderr, r.stderr
+        return
+    assert r.returncode == 0, r.stderr
+    unit = (tmp_path / "r/etc/systemd/system/polypod.service").read_text()
+    assert f"ExecStart={polypod} " in unit

@@ -17,6 +17,7 @@ import os
 import re
 import shutil
 import subprocess
+import sys
 from pathlib import Path
 
 from polypod.boards.calibration import write_atomic
@@ -62,19 +63,39 @@ def install_cmd(args) -> int:
     if real and os.geteuid() != 0:
         raise InstallError("installing to / writes /etc: run it as root (sudo polypod service install ...), "
                            "or give --root DIR")
-    exec_path = args.exec_path or shutil.which("polypod")
+    exec_path = args.exec_path or this_polypod()
     if not exec_path:
         raise InstallError("polypod is not on PATH; install the package (pip install .) or give --exec PATH")
     exec_path = os.path.abspath(exec_path)
-    if exec_path.startswith(("/home/", "/root/", "/run/user/")):
-        # the unit's ProtectHome=yes hides these from the service
-        raise InstallError(f"{exec_path}: the service cannot run a polypod inside a home folder; install it "
-                           "system-wide (e.g. python3 -m venv /opt/polypod) and give --exec /opt/polypod/bin/polypod")
+    for path in (exec_path, os.path.realpath(exec_path)):
+        for prefix, why in HIDDEN:
+            if path.startswith(prefix):
+                raise InstallError(f"{exec_path}: the service cannot run a polypod under {prefix} (the unit's "
+                                   f"{why} hides it); install it system-wide (e.g. python3 -m venv /opt/polypod) "
+                                   "and give --exec /opt/polypod/bin/polypod")
     if real and not os.access(exec_path, os.X_OK):
         raise InstallError(f"{exec_path}: not an executable; give --exec PATH to the polypod command")
     for line in install(board_src, root, exec_path, real=real, force=args.force):
         print(line)
     return 0
+
+
+# Folders the unit's sandbox hides from the service: an ExecStart there cannot start.
+HIDDEN = tuple((prefix, "ProtectHome=yes") for prefix in ("/home/", "/root/", "/run/user/")) + \
+    tuple((prefix, "PrivateTmp=yes") for prefix in ("/tmp/", "/var/tmp/"))
+
+
+def this_polypod() -> str | None:
+    """The polypod command: on PATH, else the one that is running (invoked by its
+    absolute path), else the one beside this Python (a venv's bin/)."""
+    found = shutil.which("polypod")
+    if found:
+        return found
+    argv0 = sys.argv[0]
+    if os.path.isabs(argv0) and os.path.basename(argv0) == "polypod" and os.access(argv0, os.X_OK):
+        return argv0
+    beside = Path(sys.executable).parent / "polypod"
+    return str(beside) if os.access(beside, os.X_OK) else None
 
 
 def install(board_src: Path, root: Path, exec_path: str, real: bool = False, force: bool = False) -> list[str]:
