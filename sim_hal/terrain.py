@@ -156,7 +156,7 @@ class HeightGrid:
         if not math.isfinite(v):
             raise TerrainError(f"{self.path}:{lineno}: {key} must be finite")
         if not lo <= v <= hi:
-            raise TerrainError(f"{self.path}:{lineno}: {key} {text} cm is not physical for this robot; "
+            raise TerrainError(f"{self.path}:{lineno}: {key} {v:g} cm is not physical for this robot; "
                                f"give {lo:g} to {hi:g} cm")
         return v
 

@@ -117,8 +117,7 @@ def test_a_dask_local_cluster_gives_the_pools_rows_bit_for_bit(capsys, uninterru
 
 
 def test_executor_options_are_checked(capsys):
-    with pytest.raises(SystemExit):
-        main([*SWEEP, "--workers", "0"])
+    assert main([*SWEEP, "--workers", "0"]) == 2               # refused at parse time: one line, exit 2
     assert "--workers: '0' is not a whole number >= 1" in capsys.readouterr().err
     assert main([*SWEEP, "--workers", "2", "--scheduler", "tcp://127.0.0.1:1"]) == 2
     assert "not both" in capsys.readouterr().err

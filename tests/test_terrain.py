@@ -102,7 +102,8 @@ def test_height_grid_defaults_one_metre_behind_and_centred(tmp_path):
 @pytest.mark.parametrize("text, says", [
     ("1, 2\n3\n", "rows of equal length"),
     ("1, x\n", "is not a number"),
-    ("# block_cm = 0\n1\n", "block_cm must be > 0"),
+    ("# block_cm = 0\n1\n", "block_cm 0 cm is not physical for this robot; give 1 to 100 cm"),
+    ("0, 150\n", "height 150 cm is not physical for this robot; give -100 to 100 cm"),
     ("# size = 3\n1\n", "unknown header"),
     ("1, inf\n", "must be finite"),
     ("# origin_y_cm = 5\n1\n", "not a whole number of blocks"),
