@@ -14,7 +14,11 @@ from polypod.emulators.dynamixel_emulator import DynamixelEmulator, servos_for_b
 from polypod.emulators.mpr121_model import MPR121Model, install
 from polypod.firmware.telemetry import read_telemetry
 
-SHORT = ["gait.period_s=1", "loop.rate_hz=50", "loop.ramp_s=0.2", "loop.stop_ramp_s=0.2"]
+# 25 Hz and a 12 ms reply allowance: the emulator is a Python thread on a shared, often
+# loaded machine; `polypod budget` still lets 25 Hz through at 12 ms (42 Hz at most)
+RATE_HZ, LATENCY_MS = 25, 12.0
+SHORT = ["gait.period_s=1", f"loop.rate_hz={RATE_HZ}", "loop.ramp_s=0.2", "loop.stop_ramp_s=0.2"]
+RAMP_FRAMES = 5                                  # ceil(0.2 s x 25 Hz), in and out
 
 
 @pytest.fixture
@@ -24,11 +28,11 @@ def robot(tmp_path, monkeypatch):
     for e in range(12):
         chip.set_filtered(e, 20 if e % 2 else 240)
     with DynamixelEmulator(servos_for_board(boards.load_board("centipede12"))) as emu:
-        path = board_file(tmp_path, emu.path, edit=lambda t: t.replace("latency_ms = 1.0", "latency_ms = 5.0"))
+        path = board_file(tmp_path, emu.path, edit=lambda t: t.replace("latency_ms = 1.0", f"latency_ms = {LATENCY_MS}"))
         yield emu, buses, path
 
 
-def when_walking(emu, action, sync_writes=30):
+def when_walking(emu, action, sync_writes=2 + 2 * RAMP_FRAMES + 2 * 8):
     """Run `action` once the loop has sent `sync_writes` goal frames (past the ramp-in)."""
     def watch():
         t_end = time.monotonic() + 20
@@ -57,8 +61,7 @@ def test_the_usb_adapter_pulled_out_mid_run_is_a_fault_naming_the_device(robot, 
     # a sync write: the write itself fails
     when_walking(emu, lambda: emu.unplug_at(kind, 1))
     code, out, (_, cycles, summary) = run_hardware(path, tmp_path, capsys)
-    assert emu.unplugged.is_set()
-    assert code == 3, out.err
+    assert code == 3 and emu.unplugged.is_set(), out.err
     assert "Traceback" not in out.err and "stopping (fault)" in out.out and "torque off" in out.out
     assert summary["exit_code"] == 3 and summary["stop_reason"].startswith("fault: ")
     assert emu.path in summary["stop_reason"] and len(cycles) < 4
@@ -98,7 +101,7 @@ with DynamixelEmulator(servos_for_board(boards.load_board("centipede12"))) as em
         if emu.transactions[mark_kind] == mark_n:
             print("mark", flush=True)        # the parent sends its signal now
     emu._dispatch = spy
-    path = board_file(out_dir, emu.path, edit=lambda t: t.replace("latency_ms = 1.0", "latency_ms = 5.0"))
+    path = board_file(out_dir, emu.path, edit=lambda t: t.replace("latency_ms = 1.0", "latency_ms = 12.0"))
     code = main([str(path) if a == "BOARD" else a for a in argv])
     emu.drain()
     json.dump({"code": code, "servos": [{"id": s.id, "model": s.model, "goals": [g for _, g in s.goal_history],
@@ -108,7 +111,7 @@ sys.exit(code)
 '''
 
 
-RUN = ["run", "--hardware", "--board", "BOARD", "--cycles", "2", "--set", "loop.rate_hz=50", "--set", "loop.ramp_s=2",
+RUN = ["run", "--hardware", "--board", "BOARD", "--cycles", "2", "--set", f"loop.rate_hz={RATE_HZ}", "--set", "loop.ramp_s=2",
        "--set", "loop.stop_ramp_s=0.2", "--telemetry"]
 
 
@@ -143,15 +146,15 @@ def test_sigint_at_the_first_ping_ends_with_nothing_moved(tmp_path, cli_env):
 
 
 def test_sigint_during_the_ramp_in_ramps_back_from_where_the_joints_are(tmp_path, cli_env):
-    # the ramp-in takes 2 s (100 frames); SIGINT at its 5th frame
+    # the ramp-in takes 2 s (50 frames); SIGINT at its 5th frame
     state, out, summary = stop_at(tmp_path, cli_env, "sync_write", 2 * (1 + 5))
     assert state["code"] == 0 and summary["stop_reason"] == "SIGINT" and summary["cycles"] == 0
     assert summary["final_goal_deg"] == [0.0] * 24
     ticks_per_deg = {"ax12a": 1023 / 300, "xl430": 4095 / 360, "2xl430": 4095 / 360}
     for s in state["servos"]:
         g = s["goals"]
-        # goal = present at activation, then ramp-in frames, then the 10 frames of the stop ramp
-        assert 5 <= len(g) - 1 - 10 < 30, (s["id"], len(g))
+        # goal = present at activation, then ramp-in frames, then the frames of the stop ramp
+        assert 5 <= len(g) - 1 - RAMP_FRAMES < 30, (s["id"], len(g))
         steps = [abs(b - a) / ticks_per_deg[s["model"]] for a, b in zip(g, g[1:])]
         assert max(steps) < 10.0, (s["id"], steps)                     # no jump: at most 10 deg a frame
         assert s["torque"][-1] == 0
@@ -251,8 +254,8 @@ def test_every_mpr121_unplugged_early_in_cycle_1_gives_that_cycle_no_gamma(robot
 
     def unplug():
         buses[0].models[0x5A].unplugged = True
-    # activation (2 frames) and ramp-in (2 x 10 frames), then 10 of cycle 1's 50 ticks
-    when_walking(emu, unplug, sync_writes=2 + 20 + 2 * 10)
+    # activation (2 frames) and ramp-in (2 x 5 frames), then 5 of cycle 1's 25 ticks
+    when_walking(emu, unplug, sync_writes=2 + 2 * RAMP_FRAMES + 2 * 5)
     code, out, (_, cycles, summary) = run_hardware(path, tmp_path, capsys, cycles="2")
     assert code == 0, out.err
     line = next(x for x in out.out.splitlines() if x.startswith("cycle 1:"))
