@@ -93,6 +93,8 @@ class _Udp(asyncio.DatagramProtocol):
 def make_app(hub: Hub, token: str | None, port: int):
     from aiohttp import web
     local_hosts = {f"{h}:{port}" for h in ("127.0.0.1", "localhost", "[::1]")}
+    if port == 80:                         # a browser leaves the default port out of Host
+        local_hosts |= {"127.0.0.1", "localhost", "[::1]"}
     page = resources.files("polypod.cli").joinpath("live_page.html").read_text(encoding="utf-8")
     plotly_js = _plotly_js()
 
