@@ -5,7 +5,12 @@ Default backend of `polypod run`, the tests' simulator and the fast one for swee
 Time advances only when the firmware sleeps (`VirtualClock` calls `_advance`), in
 steps of at most `KinematicParams.max_step_s`. Every constant is the board's or a
 field of `KinematicParams`, documented there with its source or marked ASSUMPTION.
-Nothing is fitted to the paper's figures.
+Nothing is fitted to the paper's figures. The constants this model lumps where the
+physics simulator resolves a mechanism (knee hold, folded-leg force, toe and belly
+deflection, the chain's vertical compliance) are identified from the physics
+simulator on flat ground only (`polypod surrogate identify --write`, written to
+kinematic_identified.toml beside this file); rough ground is their test, never their
+source (README, "Simulators").
 
 Servos. Each joint moves toward its goal at its model's no-load speed (a rate limit,
 no overshoot), inside the board's joint limits; `read()` reports the present angle
@@ -33,9 +38,10 @@ modules i-1, i, i+1 (the body is stiff over a module length; its footholds hold 
 The module pitches about its front joint, which stays on that plane, by its own
 body_pitch (positive lowers the pivot by d_l sin theta; pitches do not compound
 along the chain in this local model, as in the paper's h_r). Its own weight W can
-sag it by y below the plane against the chain, which holds all of W at y = h_l
-(so a toe reaches h_l below its plane: the board's h_l). At zero sag a lowered toe
-at its stop stands at
+sag it by y below the plane against the chain, which holds all of W at y =
+chain_sag_ratio x h_l (ratio 1: a toe reaches the board's h_l below its plane; more
+stands for the rest of the body lowering too, as the physics simulator's whole chain
+does). At zero sag a lowered toe at its stop stands at
     z_toe = c_i - d_l sin theta + h_l2 (1 - cos theta) + rise(p)
 and the belly's lowest point (under the pivots) at c_i + belly_clearance - d_l sin
 theta. A support touches once the module has sagged to y_k = z_k - ground_k. The
@@ -45,12 +51,12 @@ over the planted toe, dh'(D_s) with D_s the retraction since touch-down (the pap
 step-up model); beyond that the toe has to lift its module, and once it would carry
 more than `knee_hold_fraction` W the knee folds backward: the toe then leans on the
 knee's rubber band with the small force `fold_force_fraction` W (the paper's
-"deformation" contact loss). The default 1 is the paper's criterion (a toe that must
-lift its module folds); math.inf gives rigid legs, which lift the module instead.
-The same rule applies whatever pushes the toe up: a higher block, or the module's
+"deformation" contact loss). 1 is the paper's criterion (a toe that must lift its
+module folds); math.inf gives rigid legs, which lift the module instead; the default
+is identified. The same rule applies whatever pushes the toe up: a higher block, or the module's
 own positive pitch on flat ground (the paper's model counts the latter only on a
-step up, its h(t) offset). The module settles where the chain spring (W / h_l), the
-toe springs (W / toe_deflection) and the belly spring (W / belly_deflection) balance
+step up, its h(t) offset). The module settles where the chain spring (W / (ratio
+h_l)), the toe springs (W / toe_deflection) and the belly spring (W / belly_deflection) balance
 its weight: a piecewise-linear equation solved exactly. A module whose toes do not
 reach hangs on the chain; one whose belly meets a high block rests on it and drags.
 
@@ -76,7 +82,9 @@ the geometry above (sag h_l plus d_l sin theta - h_l2 (1 - cos theta)).
 from __future__ import annotations
 
 import math
+import tomllib
 from dataclasses import dataclass, replace
+from pathlib import Path
 
 from polypod.boards.servos import MODELS
 from polypod.hal.interfaces import ContactReading, Hal, HalFault, contact_state
@@ -84,6 +92,34 @@ from polypod.sim.clock import VirtualClock
 from polypod.sim.counts import ToeCounts
 from polypod.sim.terrain import Terrain, make_terrain
 
+
+# Constants identified from the physics simulator on flat ground (`polypod surrogate
+# identify --write`, polypod.lab.surrogate): data beside this file, not code.
+IDENTIFIED_PATH = Path(__file__).with_name("kinematic_identified.toml")
+IDENTIFIED_KEYS = ("knee_hold_fraction", "chain_sag_ratio", "toe_deflection_m", "fold_force_fraction",
+                   "belly_deflection_m")
+
+
+def load_identified(path: Path = IDENTIFIED_PATH) -> dict[str, float]:
+    """{name: value} from the identified-constants file; a bad file is a one-line ValueError."""
+    try:
+        with open(path, "rb") as f:
+            data = tomllib.load(f)
+    except (OSError, tomllib.TOMLDecodeError) as e:
+        raise ValueError(f"{path}: cannot read the identified constants ({e}); "
+                         f"regenerate it with `polypod surrogate identify --write`") from None
+    out = {}
+    for key in IDENTIFIED_KEYS:
+        entry = data.get(key)
+        value = entry.get("value") if isinstance(entry, dict) else None
+        if not isinstance(value, (int, float)) or isinstance(value, bool) or not value > 0:
+            raise ValueError(f"{path}: {key} needs {{ value = <number > 0>, source = \"...\" }}; "
+                             f"regenerate it with `polypod surrogate identify --write`")
+        out[key] = float(value)
+    return out
+
+
+_ID = load_identified()
 
 
 @dataclass(frozen=True)
@@ -102,10 +138,15 @@ class KinematicParams:
     # Knee: the most a straight leg carries before its knee folds, / module weight. 1 is the
     # paper's step-up model (a toe that must lift its module folds); math.inf is the
     # rigid-leg variant of the paper's appendix "Compliant leg test".
-    knee_hold_fraction: float = 1.0
-    fold_force_fraction: float = 0.15   # ASSUMPTION: knee band force of a folded leg / module weight
-    toe_deflection_m: float = 0.001     # ASSUMPTION: toe travel + leg flex under one module's weight
-    belly_deflection_m: float = 0.0005  # ASSUMPTION: printed belly plate under one module's weight
+    # IDENTIFIED (kinematic_identified.toml): from the physics simulator on flat ground. The
+    # hand-set values before were 1.0, 0.15, 0.001, 0.0005 and 1.0 (polypod.lab.surrogate.PRIOR).
+    knee_hold_fraction: float = _ID["knee_hold_fraction"]
+    fold_force_fraction: float = _ID["fold_force_fraction"]   # knee band force of a folded leg / module weight
+    toe_deflection_m: float = _ID["toe_deflection_m"]         # toe travel + leg flex under one module's weight
+    belly_deflection_m: float = _ID["belly_deflection_m"]     # belly plate under one module's weight
+    # sag at which the chain carries all of a module's weight, / the board's h_l: how far the
+    # rest of the body lets a module down (the physics simulator's whole chain lowers)
+    chain_sag_ratio: float = _ID["chain_sag_ratio"]
     support_neighbours: int = 1     # ASSUMPTION: modules each side whose footholds set the carried plane
     # Toe sensor (paper: suspended > 200, grounded < 5, contact below 50)
     suspended_counts: float = 220.0
@@ -266,7 +307,7 @@ class KinematicSim(Hal):
         self._dl, self._hl, self._clear = geo.d_l_m, geo.h_l_m, geo.belly_clearance_m
         self._pmax = geo.leg_pitch_max_rad
         w = self._w = (geo.module_mass_kg + 2.0 * geo.leg_mass_kg) * p.gravity_m_s2   # module weight, N
-        self._kc = w / max(self._hl, 1e-4)          # chain holds all of W at a sag of h_l
+        self._kc = w / max(p.chain_sag_ratio * self._hl, 1e-4)   # chain holds all of W at this sag
         self._kt = w / p.toe_deflection_m
         self._kb = w / p.belly_deflection_m
         self._f_fold = p.fold_force_fraction * w
