@@ -14,6 +14,13 @@ from polypod.sim.kinematic import KinematicParams, KinematicSim, balance_velocit
 
 BOARD = load_board("centipede12")
 W_N = (0.30 + 2 * 0.02) * 9.81          # module + two legs, board masses: 3.3354 N
+# the constants as hand-set before identification (polypod.lab.surrogate.PRIOR): tests of a
+# mechanism whose numbers were worked out by hand with them say so by using HAND_SET
+HAND_SET = KinematicParams(knee_hold_fraction=1.0, chain_sag_ratio=1.0, toe_deflection_m=0.001,
+                           fold_force_fraction=0.15, belly_deflection_m=0.0005)
+# the identified defaults these tests' hand computations use (sim_hal/kinematic_identified.toml)
+IDENTIFIED = dict(knee_hold_fraction=3.0, chain_sag_ratio=4.0, toe_deflection_m=0.016,
+                  fold_force_fraction=0.15, belly_deflection_m=0.0005)
 DEG = math.pi / 180.0
 YAW, PITCH, LEG_YAW, LIFT = range(4)    # role offsets: joint index 4 (i - 1) + role
 
@@ -124,13 +131,27 @@ def test_body_yaw_of_joint_one_moves_no_module():
 
 
 # ---------------------------------------------------------------- vertical model and sensors
+def test_the_defaults_are_the_identified_constants():
+    p = KinematicParams()
+    assert {k: getattr(p, k) for k in IDENTIFIED} == IDENTIFIED
+
+
 def test_standing_on_flat_ground_every_toe_carries_half_a_module():
     sim = KinematicSim(BOARD)
     truth, reading = sim.truth(), sim.contacts.read()
-    # W = k_c y + 2 k_t y with k_c = W / 2 cm, k_t = W / 1 mm: each toe k_t y = W / 2.05
-    assert truth.toe_load_n == pytest.approx([W_N / 2.05] * 12)
+    # W = k_c y + 2 k_t y with k_c = W / (4 x 2 cm), k_t = W / 1.6 cm: each toe k_t y = W / 2.2
+    assert truth.toe_load_n == pytest.approx([W_N / 2.2] * 12)
     assert truth.belly_load_n == (0.0,) * 6
     assert reading.states == [CONTACT] * 12
+    # counts: 220 - 217 x load / (W / 2) = 22.7, plus noise of 1.5 counts
+    assert all(14 <= c <= 32 for c in reading.counts)
+
+
+def test_standing_with_the_hand_set_constants_every_toe_carries_half_a_module():
+    sim = KinematicSim(BOARD, params=HAND_SET)
+    truth, reading = sim.truth(), sim.contacts.read()
+    # W = k_c y + 2 k_t y with k_c = W / 2 cm, k_t = W / 1 mm: each toe k_t y = W / 2.05
+    assert truth.toe_load_n == pytest.approx([W_N / 2.05] * 12)
     # counts: 220 - 217 x load / (W / 2) = 8.3, plus noise of 1.5 counts
     assert all(0 <= c <= 20 for c in reading.counts)
 
@@ -140,10 +161,11 @@ def test_lift_motor_raises_the_left_leg_positive_and_the_right_negative(lift_deg
     sim = KinematicSim(BOARD)
     settle(sim, goals_with(leg_lift_1=lift_deg), seconds=0.5)
     truth, reading = sim.truth(), sim.contacts.read()
-    # toe rises h_l1 sin 60 + h_l2 (1 - cos 60) = 6.147 cm; the module sags W / (k_c + k_t)
-    assert truth.toe_m[up][2] == pytest.approx(0.0614711 - 1.0 / 1050.0, abs=1e-6)
+    # toe rises h_l1 sin 60 + h_l2 (1 - cos 60) = 6.147 cm; the module sags W / (k_c + k_t),
+    # k_c = W / 8 cm and k_t = W / 1.6 cm: 1 / 75 m
+    assert truth.toe_m[up][2] == pytest.approx(0.0614711 - 1.0 / 75.0, abs=1e-6)
     assert not truth.toe_touching[up] and truth.toe_load_n[up] == 0.0
-    assert truth.toe_load_n[down] == pytest.approx(W_N * 1000.0 / 1050.0)
+    assert truth.toe_load_n[down] == pytest.approx(W_N * 62.5 / 75.0)
     assert reading.states[up] == NO_CONTACT and reading.counts[up] > 200
     assert reading.states[down] == CONTACT
     # a lifted leg also reaches out: h_l1 cos 60 + h_l2 sin 60 beyond the 6 cm pivot
@@ -151,8 +173,20 @@ def test_lift_motor_raises_the_left_leg_positive_and_the_right_negative(lift_deg
     assert head_frame(sim, truth.toe_m[up])[1] == pytest.approx(side * (0.06 + 0.0614711), abs=1e-6)
 
 
-def test_pitching_up_lifts_the_standing_toe_off_the_ground():
+def test_pitching_up_lowers_the_module_until_its_standing_toe_stands():
     sim = KinematicSim(BOARD)
+    settle(sim, goals_with(leg_lift_1=60.0, body_pitch_1=-20.0))
+    truth = sim.truth()
+    # R1 at zero sag 2.323 cm up; the chain lets the module down to 4 h_l = 8 cm, so it
+    # sinks until R1 stands: W = k_c y + k_t (y - 2.3235 cm) with k_c = W / 8 cm, k_t = W / 1.6 cm
+    assert truth.sag_m[0] == pytest.approx((1.0 + 62.5 * 0.0232348) / 75.0, abs=1e-6)
+    assert truth.toe_load_n[6] == pytest.approx(62.5 * ((1.0 + 62.5 * 0.0232348) / 75.0 - 0.0232348) * W_N, rel=1e-4)
+    assert truth.toe_touching[6] and truth.belly_load_n[0] == 0.0
+    assert sim.contacts.read().states[6] == CONTACT
+
+
+def test_pitching_up_with_the_hand_set_chain_lifts_the_standing_toe_off_the_ground():
+    sim = KinematicSim(BOARD, params=HAND_SET)
     settle(sim, goals_with(leg_lift_1=60.0, body_pitch_1=-20.0))
     truth = sim.truth()
     # R1 at zero sag: d_l sin 20 + h_l2 (1 - cos 20) = 2.323 cm up, more than the 2 cm
@@ -163,8 +197,21 @@ def test_pitching_up_lifts_the_standing_toe_off_the_ground():
     assert sim.contacts.read().states[6] == NO_CONTACT
 
 
-def test_pitching_down_folds_the_standing_knee_which_reads_as_a_light_touch():
+def test_pitching_down_the_identified_knee_holds_and_its_toe_lifts_the_module():
     sim = KinematicSim(BOARD)
+    settle(sim, goals_with(leg_lift_1=60.0, body_pitch_1=20.0))
+    truth = sim.truth()
+    # R1 would sit 1.781 cm below the ground: W = k_c y + k_t (y + 1.781 cm) gives
+    # y = -0.151 cm and a toe load of 1.019 W, below the 3 W the knee holds
+    assert not truth.toe_folded[6] and truth.toe_touching[6]
+    assert truth.sag_m[0] == pytest.approx((1.0 - 62.5 * 0.0178076) / 75.0, abs=1e-6)
+    assert truth.toe_load_n[6] == pytest.approx(1.01883 * W_N, rel=1e-4)
+    assert truth.belly_load_n[0] == 0.0
+    assert sim.contacts.read().states[6] == CONTACT
+
+
+def test_pitching_down_folds_the_hand_set_knee_which_reads_as_a_light_touch():
+    sim = KinematicSim(BOARD, params=HAND_SET)
     settle(sim, goals_with(leg_lift_1=60.0, body_pitch_1=20.0))
     truth, reading = sim.truth(), sim.contacts.read()
     # R1 would sit 1.781 cm below the ground: to stand it must carry 1.8 W > W: it folds
@@ -178,7 +225,7 @@ def test_pitching_down_folds_the_standing_knee_which_reads_as_a_light_touch():
 
 
 def test_rigid_legs_lift_the_module_instead_of_folding():
-    sim = KinematicSim(BOARD, params=KinematicParams(knee_hold_fraction=math.inf))
+    sim = KinematicSim(BOARD, params=HAND_SET.rigid_legs())
     settle(sim, goals_with(leg_lift_1=60.0, body_pitch_1=20.0))
     truth = sim.truth()
     # the toe holds: W = k_c y + k_t (y + 1.781 cm) gives y = -1.601 cm, toe load 1.8 W
@@ -194,7 +241,7 @@ def test_contact_uses_each_legs_calibrated_threshold():
     sim = KinematicSim(dataclasses.replace(BOARD, legs=legs))
     settle(sim, goals_with(leg_lift_3=60.0), seconds=0.5)
     states = sim.contacts.read().states
-    assert states[1] == NO_CONTACT        # grounded (about 8 counts) but below a 1-count threshold
+    assert states[1] == NO_CONTACT        # grounded (about 23 counts) but below a 1-count threshold
     assert states[2] == CONTACT           # L3 lifted (about 220) yet under 1000
     assert states[0] == CONTACT
 
