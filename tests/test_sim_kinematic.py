@@ -305,8 +305,14 @@ def test_flat_ground_without_vertical_wave_keeps_contact_and_walks_steadily_forw
     assert max(blc) - min(blc) < 0.01        # the same progress every cycle
 
 
-def test_vertical_wave_lowers_flat_ground_contact():
-    assert walk("flat", a_v_deg=40.0)[0] < walk("flat")[0] - 0.2
+def test_vertical_wave_keeps_flat_ground_contact_to_20_deg_and_lowers_it_at_50():
+    # identified constants: the chain lets a module down 4 h_l = 8 cm, more than the 2.9 cm
+    # d_l sin 20 + h_l2 (1 - cos 20) a 20 deg pitch raises a toe; at 50 deg about a quarter of
+    # the stance samples are toes touching too lightly to read as contact (the belly or the
+    # chain carries their module) and a few are toes off the ground
+    flat = walk("flat")[0]
+    assert walk("flat", a_v_deg=20.0)[0] >= flat - 0.02
+    assert walk("flat", a_v_deg=50.0)[0] < flat - 0.2
 
 
 def test_rugosity_lowers_contact_and_speed():

@@ -74,9 +74,9 @@ def test_a_tiny_identification_runs_on_flat_ground_only_and_keeps_the_cheapest(m
     seen = []
     run = surrogate._run
 
-    def recording(trials, workers):
+    def recording(trials, workers, *rest):
         seen.extend(trials)
-        return run(trials, workers)
+        return run(trials, workers, *rest)
     monkeypatch.setattr(surrogate, "_run", recording)
     grid = {"knee_hold_fraction": (1.0, math.inf)}
     res = surrogate.identify(workers=1, progress=False, boards=("centipede8",), a_vs=(0, 20), cycles=1, grids=grid)

@@ -57,14 +57,9 @@ PRIOR = {"knee_hold_fraction": 1.0, "chain_sag_ratio": 1.0, "toe_deflection_m": 
 MAX_PASSES = 3
 
 
-def _run(trials, workers):
-    from polypod.lab.trials import default_executor, run_all
-    executor = default_executor(workers)
-    try:
-        return run_all(trials, executor, progress=False)
-    finally:
-        if executor is not None:
-            executor.shutdown()
+def _run(trials, workers, results=None, stage="surrogate", progress=False):
+    from polypod.lab.runner import run_trials
+    return run_trials(trials, workers=workers, results=results, stage=stage, progress=progress)
 
 
 def _flat_trials(sim: str, params: dict | None, boards, a_vs, cycles):
@@ -210,23 +205,20 @@ def summarise(results: dict) -> list[dict]:
     return rows
 
 
-def agreement(seeds: int, first_seed: int = 1, workers: int | None = None, physics_rows: dict | None = None,
-              boards=BOARDS, a_vs=A_V_DEG, cycles=CYCLES) -> dict:
+def agreement(seeds: int, first_seed: int = 1, workers: int | None = None, results_path=None,
+              boards=BOARDS, a_vs=A_V_DEG, cycles=CYCLES, progress: bool = False) -> dict:
+    """With `results_path` (JSON lines, polypod.lab.runner) finished trials are kept: a rerun
+    after a new identification walks only the kinematic trials again (their parameters are
+    part of a trial's key), one after a physics change only the physics ones."""
     trials = agreement_trials(seeds, first_seed, boards, a_vs, cycles)
-    if physics_rows is not None:     # reuse physics outcomes saved by an earlier --json run
-        trials = [t for t in trials if t.sim == "kinematic"]
-    outs = _run(trials, workers)
+    outs = _run(trials, workers, results_path, "surrogate agreement", progress)
     results = {(t.sim, t.board, t.terrain, t.seed, int(t.controller.split(":")[1])): (o.speed_blc, o.gamma_mean)
                for t, o in zip(trials, outs)}
-    if physics_rows is not None:
-        for k, v in physics_rows["physics_results"]:
-            results[tuple(k)] = tuple(v)
     from polypod.sim.kinematic import KinematicParams
     params = KinematicParams()
     return {"seeds": seeds, "first_seed": first_seed, "cycles": cycles, "a_v_deg": list(a_vs),
             "kinematic_params": {k: getattr(params, k) for k in IDENTIFIED},
-            "rows": summarise(results),
-            "physics_results": [[list(k), list(v)] for k, v in results.items() if k[0] == "physics"]}
+            "rows": summarise(results)}
 
 
 def markdown(res: dict) -> list[str]:
@@ -272,14 +264,7 @@ def handler(args) -> int:
         return 0
     if args.seeds < 2:
         raise ValueError("--seeds must be >= 2 (a standard error needs two paired seeds)")
-    physics_rows = None
-    if args.reuse_physics:
-        with open(args.reuse_physics) as f:
-            physics_rows = json.load(f)
-        if physics_rows.get("seeds") != args.seeds or physics_rows.get("first_seed") != args.seed:
-            raise ValueError(f"{args.reuse_physics}: saved for --seeds {physics_rows.get('seeds')} --seed "
-                             f"{physics_rows.get('first_seed')}; pass the same or run without --reuse-physics")
-    res = agreement(args.seeds, args.seed, args.workers, physics_rows)
+    res = agreement(args.seeds, args.seed, args.workers, args.results, progress=not args.quiet)
     if args.json:
         print(json.dumps(res, default=str))
     else:
@@ -294,8 +279,8 @@ def register(sub) -> None:
     p.add_argument("--write", action="store_true", help="identify: write sim_hal/kinematic_identified.toml")
     p.add_argument("--seeds", type=int, default=16, help="agreement: rough-ground seeds (default 16)")
     p.add_argument("--seed", type=int, default=1, help="agreement: first seed (default 1, as av-sweep)")
-    p.add_argument("--reuse-physics", default=None, metavar="JSON",
-                   help="agreement: take the physics outcomes from an earlier `agreement --json` output")
+    p.add_argument("--results", default=None, metavar="JSONL",
+                   help="agreement: keep finished trials here and reuse them (only changed trials run again)")
     p.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
     p.add_argument("--json", action="store_true")
     p.add_argument("--quiet", action="store_true")
