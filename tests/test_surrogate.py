@@ -86,3 +86,19 @@ def test_a_tiny_identification_runs_on_flat_ground_only_and_keeps_the_cheapest(m
     assert res["cost"] <= res["prior_cost"]
     lines = surrogate.identify_table(res)
     assert any(line.startswith("centipede8    20") for line in lines)
+
+
+def test_a_tiny_agreement_pairs_both_simulators_on_the_same_terrains(tmp_path):
+    path = tmp_path / "agreement.jsonl"
+    res = surrogate.agreement(seeds=2, workers=1, results_path=path, boards=("centipede8",), a_vs=(0, 20), cycles=1)
+    rows = res["rows"]
+    assert [r["terrain"] for r in rows] == ["flat", "rugose:0.17", "rugose:0.32"]
+    assert [r["physics"]["seeds"] for r in rows] == [1, 2, 2] == [r["kinematic"]["seeds"] for r in rows]
+    for r in rows:
+        assert r["physics"]["best_a_v_deg"] == 20 and r["physics"]["sign"] in "+-0"
+        assert r["gamma_diff"] == pytest.approx([k - p for k, p in zip(r["kinematic"]["gamma"], r["physics"]["gamma"])])
+    table = surrogate.markdown(res)
+    assert table[2].startswith("| 8 | flat (fitted) |") and table[3].startswith("| 8 | R_g 0.17 |")
+    # the results file keeps every trial: a rerun walks none again and gives the same rows
+    assert surrogate.agreement(seeds=2, workers=1, results_path=path, boards=("centipede8",), a_vs=(0, 20),
+                               cycles=1)["rows"] == rows

@@ -15,8 +15,8 @@ and 0.32 (and flat, the fitted case) over the same grid, paired seeds (the same
 terrains in both simulators and at every A_v). Per board and terrain: the best A_v
 (> 0) by mean speed and its paired gain over A_v 0 with its standard error, and its
 sign (`+` above 2 SE, `-` below -2 SE, `0` unresolved); per cell, the mean gamma of
-each simulator and their difference, within 0.1 or not. `--markdown` prints the
-README's table. Deterministic for a seed; physics trials run in a process pool.
+each simulator and their difference, within 0.1 or not, printed as the README's
+table. Deterministic for a seed; physics trials run in a process pool.
 
 Which KinematicParams constants may be identified, and why: those standing in for
 what the kinematic model lumps and the physics model resolves (`IDENTIFIED`: the
@@ -223,7 +223,7 @@ def agreement(seeds: int, first_seed: int = 1, workers: int | None = None, resul
 
 def markdown(res: dict) -> list[str]:
     head = "| legs | terrain | best A_v gain: physics | kinematic | sign agrees | " + \
-           " | ".join(f"γ {a}: phys / kin" for a in res["a_v_deg"]) + " | within 0.1 |"
+           " | ".join(f"γ {a}" for a in res["a_v_deg"]) + " | within 0.1 |"
     lines = [head, "|" + "---|" * (5 + len(res["a_v_deg"]) + 1)]
     for r in res["rows"]:
         p, k = r["physics"], r["kinematic"]
@@ -233,7 +233,7 @@ def markdown(res: dict) -> list[str]:
             return f"{s['best_a_v_deg']} deg: {100 * s['gain']:+.0f} ± {100 * s['gain_se']:.0f} % ({s['sign']})"
         cells = [f"{gp:.2f} / {gk:.2f}" + ("" if abs(gk - gp) <= 0.1 else " ✗")
                  for gp, gk in zip(p["gamma"], k["gamma"])]
-        terrain = r["terrain"] + (" (fitted)" if r["terrain"] == "flat" else "")
+        terrain = "flat (fitted)" if r["terrain"] == "flat" else r["terrain"].replace("rugose:", "R_g ")
         lines.append(f"| {legs} | {terrain} | {g(p)} | {g(k)} | {'yes' if r['sign_agrees'] else 'no'} | "
                      + " | ".join(cells) + f" | {r['gamma_within']}/{len(res['a_v_deg'])} |")
     rough = [r for r in res["rows"] if r["terrain"] != "flat"]
