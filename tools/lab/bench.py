@@ -18,6 +18,7 @@ EXTRA_BENCHES = (  # (title, "module:function"); each function(board_name) -> li
     ("models", "polypod.lab.bench_models:bench"),
     ("hardware", "polypod.lab.bench_hardware:run"),
     ("physics", "polypod.lab.sim_study:bench"),
+    ("studies at scale", "polypod.lab.bench_scale:run"),
     ("live page and video", "polypod.lab.bench_live:run"),
 )
 
