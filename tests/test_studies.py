@@ -121,3 +121,34 @@ def test_executor_options_are_checked(capsys):
     assert "--workers: '0' is not a whole number >= 1" in capsys.readouterr().err
     assert main([*SWEEP, "--workers", "2", "--scheduler", "tcp://127.0.0.1:1"]) == 2
     assert "not both" in capsys.readouterr().err
+
+
+def test_a_dask_worker_killed_mid_study_loses_nothing_and_counts_nothing_twice(tmp_path):
+    import threading
+
+    from distributed import Client, LocalCluster
+
+    from polypod.lab.runner import run_trials
+    from polypod.lab.trials import Trial, run_trial
+    trials = [Trial("centipede8", "rugose:0.32", seed, 1, "open:20") for seed in range(8)]
+    res = tmp_path / "r.jsonl"
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0") as cluster, \
+            Client(cluster) as client:
+        pids = list(client.run(os.getpid).values())
+        killed = []
+
+        def kill_one_when_two_are_done():
+            for _ in range(1200):
+                if res.exists() and res.read_text().count("\n") >= 2:
+                    os.kill(pids[0], signal.SIGKILL)
+                    killed.append(pids[0])
+                    return
+                time.sleep(0.01)
+        killer = threading.Thread(target=kill_one_when_two_are_done)
+        killer.start()
+        got = run_trials(trials, scheduler=cluster.scheduler_address, results=res, progress=False)
+        killer.join()
+    assert killed                                     # a worker died while trials were left
+    assert got == [run_trial(t) for t in trials]
+    ks = keys(res)
+    assert len(ks) == len(set(ks)) == len(trials)
