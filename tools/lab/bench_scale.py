@@ -50,9 +50,12 @@ def _wall(trials, **executor) -> float:
 
 
 def executors(board: str, n: int = 8) -> list[str]:
+    import os
     trials = [_trial(board, "rugose:0.32", seed, cycles=1.0) for seed in range(n)]
     one, two = _wall(trials, workers=1), _wall(trials, workers=2)
-    lines = [f"{n} physics trials of 1 cycle ({board}, R_g 0.32): 1 worker {one:.1f} s, 2 workers {two:.1f} s "
+    load = os.getloadavg()[0]
+    lines = [f"(wall-clock figures; load average {load:.1f} on {os.cpu_count()} cores when they started)",
+             f"{n} physics trials of 1 cycle ({board}, R_g 0.32): 1 worker {one:.1f} s, 2 workers {two:.1f} s "
              f"wall: {one / two:.2f}x from 1 to 2 workers (target >= 1.8x)"]
     try:
         from distributed import LocalCluster
