@@ -20,6 +20,7 @@ from polypod.boards.servos import (MODELS, XL_DRIVE_MODE, XL_HARDWARE_ERROR, XL_
                                    XL_POSITION_MODE, XL_PRESENT_POSITION, XL_PRESENT_VOLTAGE, XL_PROFILE_ACCELERATION,
                                    ServoModel, product)
 from polypod.hal.dynamixel_port import DxlPort, latency_timer_ms, latency_timer_path, open_port
+from polypod.hal.dynamixel_scan import garbled_text, is_garbled
 from polypod.hal.dynamixel_table import (AX_HEALTH_SIZE, AX_HW_BITS, XL_ALERT, XL_HEALTH_SIZE, XL_POS_HEALTH_SIZE,
                                          decode_status, error_names, joint_to_ticks, signed32,
                                          ticks_to_joint)
@@ -148,16 +149,21 @@ class DynamixelJoints:
             self.emit("warning", bus=cfg.name, message=f"{cfg.device}: USB latency timer is {lat} ms (each reply "
                       f"waits up to that long); set it to 1 ms: echo 1 | sudo tee {path} (or the udev rule in the "
                       "README)")
-        answered, missing, wrong = [], [], []
+        answered, missing, wrong, garbled = [], [], [], []
         for s in bus.servos:
             model = _retry(port, lambda: port.ping(s.id, s.model.protocol))
-            if model is None:
+            if model is None and is_garbled(port, s.id, s.model.protocol):
+                garbled.append(s)
+            elif model is None:
                 missing.append(s)
             else:
                 answered.append(s)
                 if model != s.model.number:
                     wrong.append((s, model))
         where = f"bus {cfg.name} ({cfg.device} at {cfg.baud} baud)"
+        if garbled:
+            raise HalConfigError(f"{where}: " + "; ".join(f"{s.name}: {garbled_text(s.id)}" for s in garbled)
+                                 + ": connect one servo at a time and renumber (polypod calibrate set-id)")
         if missing:
             raise HalConfigError(
                 f"{where}: no answer from " + ", ".join(f"ID {s.id} ({s.name})" for s in missing)

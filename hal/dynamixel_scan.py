@@ -15,6 +15,11 @@ MARGIN_MS = 1.0                 # scheduling slack on top of wire time and laten
 # Talking to servos we know are there (not the loop, not a scan): a lost reply costs
 # this wait, a servo that answers costs nothing extra, so be generous.
 KNOWN_SERVO_WAIT_MS = 10.0
+GARBLE_WAIT_MS = 50.0          # how long a ping waits before its bytes are called garbled
+
+
+def garbled_text(dxl_id: int) -> str:
+    return f"replies from ID {dxl_id} are garbled: two servos may share it"
 
 
 @dataclass(frozen=True)
@@ -23,13 +28,34 @@ class Found:
     model_number: int
     protocol: int
     baud: int
+    garbled: bool = False     # bytes came back, never a whole reply: two servos answering at once
 
     @property
     def model(self) -> str:
-        return product(self.model_number)
+        return "?" if self.garbled else product(self.model_number)
 
     def where(self) -> str:
-        return f"{self.model} at {self.baud} bps, protocol {self.protocol}.0"
+        state = " (garbled replies)" if self.garbled else ""
+        return f"{self.model} at {self.baud} bps, protocol {self.protocol}.0{state}"
+
+
+def is_garbled(port, dxl_id: int, protocol: int, tries: int = 3) -> bool:
+    """After pings of `dxl_id` went unanswered: do bytes come back that never make a
+    valid reply (dynamixel-sdk's COMM_RX_CORRUPT), at least twice in `tries` pings? On
+    a real bus that is two servos with one ID whose replies collide."""
+    from dynamixel_sdk.robotis_def import COMM_RX_CORRUPT
+    corrupt = 0
+    before = port.port.fixed_timeout_ms
+    # patient: a reply that was merely late (a busy machine) completes, a collision never does
+    port.set_timeout_ms(GARBLE_WAIT_MS + port.latency_ms)
+    try:
+        for _ in range(tries):
+            if port.ping(dxl_id, protocol) is not None:
+                return False
+            corrupt += port.last_result == COMM_RX_CORRUPT
+    finally:
+        port.set_timeout_ms(before)
+    return corrupt >= 2
 
 
 def combos(bauds: list[int] | None = None, protocols=(1, 2)) -> list[tuple[int, int]]:
@@ -73,17 +99,28 @@ def find(port, pairs, ids, latency_ms: float, timeout_ms: float | None = None, a
         if progress:
             progress(f"{baud} bps, protocol {protocol}.0 ...")
         here = []
-        if protocol == 2 and len(ids) * t_ms * attempts > broadcast_ms(baud):
+        unicast = not (protocol == 2 and len(ids) * t_ms * attempts > broadcast_ms(baud))
+        if not unicast:
+            from dynamixel_sdk.robotis_def import COMM_RX_CORRUPT
             for i, model in sorted(port.broadcast_ping().items()):
                 if i in ids:
                     here.append(Found(i, model, 2, baud))
-        else:
+            # bytes that made no reply: two servos answered in one ID's turn; find which, one by one
+            unicast = port.last_result == COMM_RX_CORRUPT
+            ids = [i for i in ids if not any(f.id == i for f in here)] if unicast else ids
+        if unicast:
+            from dynamixel_sdk.robotis_def import COMM_RX_CORRUPT
             for i in ids:
+                corrupt = False
                 for _ in range(attempts):
                     model = port.ping(i, protocol)
                     if model is not None:
                         here.append(Found(i, model, protocol, baud))
                         break
+                    corrupt = corrupt or port.last_result == COMM_RX_CORRUPT
+                else:
+                    if corrupt and is_garbled(port, i, protocol):
+                        here.append(Found(i, 0, protocol, baud, garbled=True))
         if progress:
             progress(f"{baud} bps, protocol {protocol}.0: " + (", ".join(f"ID {f.id}" for f in here) or "none"),
                      done=True)

@@ -408,3 +408,51 @@ def test_a_non_finite_simulator_state_is_a_fault_and_no_loop_spins_forever(tmp_p
     assert r.returncode == 0, r.stderr
     code, reason = r.stdout.strip().split(" ", 1)
     assert code == "3" and "kinematic simulator" in reason and "no longer a number" in reason
+
+
+# ------------------------------------------------------------------ two servos with one ID
+def test_overlapping_replies_corrupt_each_other_as_on_a_real_bus():
+    from polypod.emulators.dynamixel_emulator import collide, packet1
+    a = packet1(33, 0)
+    assert collide([(0, a)]) == a                                # alone: itself
+    both = collide([(0, a), (3, a)])                             # a twin 3 bit times later
+    assert both != a and both[:2] != b"\xff\xff"                 # not even the header survives
+    # by hand: 0xFF, and 0xFF three bits later: the second start bit lands on data bit 2
+    # of the first (low wins), the second byte's other bits under the first's stop bit and
+    # the idle line: the UART reads one byte, 0xFF with bit 2 cleared
+    assert collide([(0, b"\xff"), (3, b"\xff")]) == b"\xfb"
+
+
+TWIN = 33       # leg_yaw_3 of centipede8: an AX-12A, and a second AX-12A with its ID
+
+
+@pytest.fixture
+def twins(tmp_path, monkeypatch):
+    from polypod.emulators.dynamixel_emulator import ax12a
+    b8 = boards.load_board("centipede8")
+    install(monkeypatch, {0x5A: MPR121Model(0x5A)})
+    with DynamixelEmulator(servos_for_board(b8) + [ax12a(TWIN)]) as emu:
+        yield emu, board_file(tmp_path, emu.path, base="centipede8",
+                              edit=lambda t: t.replace("latency_ms = 1.0", f"latency_ms = {LATENCY_MS}"))
+
+
+def said(capsys) -> str:
+    out = capsys.readouterr()
+    return out.out + out.err
+
+
+@pytest.mark.parametrize("argv", [
+    ["calibrate", "scan", "--port", "PORT", "--baud", "1000000", "--protocol", "1"],
+    ["calibrate", "set-id", "--port", "PORT", "--from", str(TWIN), "--to", "99", "--yes"],
+    ["calibrate", "setup", "--board", "BOARD", "--yes"],
+    ["doctor", "--board", "BOARD"],
+    ["run", "--hardware", "--board", "BOARD", "--cycles", "1", "--set", f"loop.rate_hz={RATE_HZ}"],
+])
+def test_two_servos_with_one_id_are_named_by_every_tool(twins, capsys, argv):
+    from polypod.cli import main
+    emu, path = twins
+    code = main([emu.path if a == "PORT" else str(path) if a == "BOARD" else a for a in argv])
+    text = said(capsys)
+    assert code != 0 and f"replies from ID {TWIN} are garbled: two servos may share it" in text, text
+    assert emu.count("write") == 0 and emu.count("sync_write") == 0     # nothing renumbered, set up or moved
+    assert all(s.id == TWIN for s in emu.servos if s.model == "ax12a" and s.id in (TWIN, 99))

@@ -23,7 +23,8 @@ from datetime import datetime
 from polypod.boards import MAX_OFFSET_DEG, write_calibration
 from polypod.boards.servos import AX_BAUD_CODES, XL_BAUD_CODES
 from polypod.cli.common import add_board_options, load, number
-from polypod.hal.dynamixel_scan import KNOWN_SERVO_WAIT_MS, combos, duplicates, find, patient, ping_known
+from polypod.hal.dynamixel_scan import (KNOWN_SERVO_WAIT_MS, combos, duplicates, find, garbled_text, is_garbled,
+                                        patient, ping_known)
 
 MIN_SEPARATION_COUNTS = 20  # lifted minimum - standing maximum below this: refused
 # The threshold sits a quarter of the way from the standing reading to the lifted
@@ -123,11 +124,14 @@ def scan_cmd(args) -> int:
     print(f"{'ID':>3}  {'model':<26} {'protocol':<9} {'baud':>8}")
     for f in sorted(found, key=lambda f: (f.id, f.protocol, f.baud)):
         print(f"{f.id:>3}  {f.model:<26} {f.protocol}.0{'':<6} {f.baud:>8}")
-    dup = duplicates(found)
+    garbled = sorted({f.id for f in found if f.garbled})
+    for i in garbled:
+        print(garbled_text(i) + "; connect them one at a time and renumber with polypod calibrate set-id")
+    dup = {i: fs for i, fs in duplicates(found).items() if i not in garbled}
     for i, fs in sorted(dup.items()):
         print(f"ID {i} answers as " + " and as ".join(f.where() for f in fs) + ": two servos have one ID; "
               "connect them one at a time and renumber with polypod calibrate set-id")
-    return 1 if dup else 0
+    return 1 if dup or garbled else 0
 
 
 # ---------------------------------------------------------------- set-id
@@ -144,6 +148,10 @@ def set_id_cmd(args) -> int:
     try:
         # patient, twice: a lost reply must not hide the servo, nor an ID that is taken
         found, _ = find(port, pairs, [a, b], lat, args.timeout_ms, attempts=2, extra_ms=KNOWN_SERVO_WAIT_MS)
+        for i in (a, b):
+            if any(f.id == i and f.garbled for f in found):
+                print(garbled_text(i) + "; connect one servo at a time: nothing changed")
+                return 1
         src = [f for f in found if f.id == a]
         taken = [f for f in found if f.id == b]
         if not src:
@@ -170,6 +178,9 @@ def set_id_cmd(args) -> int:
         patient(port, s.baud)
         if ping_known(port, b, s.protocol) is not None:  # where they would clash: once more, patiently
             print(f"ID {b} answers at {s.baud} bps, protocol {s.protocol}.0: it is taken; pick another --to")
+            return 1
+        if ping_known(port, a, s.protocol) is None and is_garbled(port, a, s.protocol):
+            print(garbled_text(a) + "; connect one servo at a time: nothing changed")
             return 1
         # torque off first: a 2.0 servo refuses EEPROM writes (the ID) while torque is on
         port.write(a, s.protocol, m.torque_enable_addr, 1, 0)
@@ -214,7 +225,10 @@ def setup_cmd(args) -> int:
             for j in joints:
                 m = MODELS[j.model]
                 hits = [f for f in found if f.id == j.id]
-                if not hits:
+                if any(f.garbled for f in hits):
+                    problems.append(f"{j.name}: {garbled_text(j.id)}; renumber one (polypod calibrate set-id, "
+                                    "one servo connected at a time)")
+                elif not hits:
                     problems.append(f"{j.name} (ID {j.id}, {j.model}) does not answer at any baud or protocol: "
                                     "check its cable and power, or renumber it (polypod calibrate scan, set-id)")
                 elif len(hits) > 1:

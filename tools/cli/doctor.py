@@ -17,7 +17,7 @@ from pathlib import Path
 
 from polypod.boards import read_calibration
 from polypod.cli.common import add_board_options
-from polypod.hal.dynamixel_scan import combos, find, patient, ping_known
+from polypod.hal.dynamixel_scan import combos, find, garbled_text, is_garbled, patient, ping_known
 
 
 @dataclass
@@ -105,6 +105,11 @@ def servo_findings(board, bus, port, board_arg: str) -> list[Finding]:
     for j in joints:
         m = MODELS[j.model]
         model = ping_known(port, j.id, m.protocol)
+        if model is None and is_garbled(port, j.id, m.protocol):
+            out.append(fail(f"{j.name}: {garbled_text(j.id)}",
+                            f"disconnect all but one servo with ID {j.id} and renumber the others "
+                            f"(polypod calibrate set-id --port {bus.device})"))
+            continue
         if model is None:
             missing.append(j)
             continue

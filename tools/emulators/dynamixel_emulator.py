@@ -434,6 +434,35 @@ _SPEEDS = {getattr(termios, f"B{b}"): b for b in (9600, 19200, 38400, 57600, 115
                                                    3500000, 4000000) if hasattr(termios, f"B{b}")}
 
 
+# Two servos never start a reply at the same instant: their clocks and response
+# times differ by a few microseconds, a few bit times at 1 Mbps.
+COLLISION_SKEW_BITS = 3
+
+
+def collide(frames: list[tuple[int, bytes]]) -> bytes:
+    """What a UART receives when the frames (start bit offset, bytes) overlap on an
+    idle-high line whose drivers pull it low: the AND of their bit streams (8N1, LSB
+    first), re-framed from each falling start bit. One frame: itself."""
+    if len(frames) == 1 and frames[0][0] == 0:
+        return frames[0][1]
+    n = max(start + 10 * len(data) for start, data in frames) + 10
+    line = [1] * n
+    for start, data in frames:
+        for j, byte in enumerate(data):
+            at = start + 10 * j
+            bits = [0] + [(byte >> b) & 1 for b in range(8)] + [1]
+            for b, v in enumerate(bits):
+                line[at + b] &= v
+    out, i = bytearray(), 0
+    while i + 9 < n:
+        if line[i]:
+            i += 1
+            continue
+        out.append(sum(line[i + 1 + b] << b for b in range(8)))   # a framing error still delivers a byte
+        i += 10
+    return bytes(out)
+
+
 # What drain() sends behind the driver's bytes: a 2.0 packet with an unassigned
 # instruction to ID 252, never dispatched to a servo nor counted.
 DRAIN_MARKER = packet2(0xFC, 0x7E, b"drain")
@@ -462,6 +491,7 @@ class DynamixelEmulator:
         self.master = self.slave = None
         self.path = ""
         self._unplug_at: tuple[str, int] | None = None
+        self._pending: list[tuple[Servo, bytes]] = []
         self.unplugged = threading.Event()
 
     # ---- lifecycle
@@ -559,17 +589,47 @@ class DynamixelEmulator:
                     continue
                 del buf[:n]
                 with self.lock:
+                    self._pending = []
                     self._dispatch(proto, dxl_id, inst, params, ok)
+                    if self.master is not None:
+                        self._flush()
                 if self.master is None:
                     return
 
     def _send(self, servo: Servo, data: bytes) -> None:
+        """Queue a status packet; `_flush` puts the instruction's replies on the line."""
         if servo._drops > 0:
             servo._drops -= 1
             return
-        delay = servo.table[servo.t.RETURN_DELAY] * 2e-6
-        if delay:
-            time.sleep(delay)
+        self._pending.append((servo, data))
+
+    def _flush(self) -> None:
+        """Replies go out in turn (a servo answers after its return delay; different IDs
+        answer one after another). Two servos with one ID answer the same instruction at
+        once: where their replies overlap on the wire they corrupt each other, as on a
+        real half-duplex bus (the line is the wired AND of both, a few bits apart)."""
+        pending, self._pending = self._pending, []
+        by_id: dict[int, list[tuple[Servo, bytes]]] = {}
+        for servo, data in pending:
+            by_id.setdefault(servo.id, []).append((servo, data))
+        baud = self.baud_now() or 1_000_000
+        for replies in by_id.values():
+            replies.sort(key=lambda r: r[0].table[r[0].t.RETURN_DELAY])
+            delay_s = replies[0][0].table[replies[0][0].t.RETURN_DELAY] * 2e-6
+            if delay_s:
+                time.sleep(delay_s)
+            frames, end_bits = [], 0
+            for k, (servo, data) in enumerate(replies):
+                start = round((servo.table[servo.t.RETURN_DELAY] * 2e-6 - delay_s) * baud) + k * COLLISION_SKEW_BITS
+                if frames and start >= end_bits:        # after the others: heard whole, in turn
+                    self._write(collide(frames))
+                    frames, end_bits = [], 0
+                    start = 0
+                frames.append((start, data))
+                end_bits = max(end_bits, start + 10 * len(data))
+            self._write(collide(frames))
+
+    def _write(self, data: bytes) -> None:
         self.bytes_sent += len(data)
         os.write(self.master, data)
 
