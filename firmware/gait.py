@@ -53,13 +53,6 @@ class Gait:
         self.coord = coordination_offset_rad(g.xi, self.n) + coordination_shift_rad
         self.lags = [TWO_PI * g.xi * k / self.n for k in range(self.n)]
 
-    def body_phase(self, t_s: float) -> float:
-        return self.omega * t_s
-
-    def cycle(self, t_s: float) -> float:
-        """Gait cycles since t = 0 (a cycle = one period of tau_b)."""
-        return t_s / self.period_s
-
     def sample(self, t_s: float, a_v_rad: float, out: list[float], stance: list[bool]) -> None:
         """Fill `out` (4N joint targets, board joint order) and `stance` (2N legs, L then R)."""
         tau_b = self.omega * t_s

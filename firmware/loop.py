@@ -41,9 +41,6 @@ class FixedRate:
         self._lateness.append(0.0)
         return self.t0
 
-    def deadline(self, k: int | None = None) -> float:
-        return self.t0 + (self.k if k is None else k) * self.period_s
-
     def wait(self) -> int:
         """End the current tick, sleep until the next due deadline; returns periods skipped."""
         clock, T = self.clock, self.period_s

@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import logging
 import math
-import time
 from collections import deque
 from dataclasses import dataclass, field
 
@@ -281,15 +280,13 @@ class Firmware:
                 if self.stop_on_tracking:
                     raise
                 self.stalls += 1
-                hal.emit("stall", joint=e.joint, message=str(e))
+                # the firmware's own event, after what the HAL reported so far this tick
+                self._record_events(cyc, hal.drain_events(), pub)
+                self._record_events(cyc, [{"kind": "stall", "joint": e.joint, "message": str(e)}], pub)
                 self.monitor.reset()
             self._send(goals)
             goals, prev_goals = prev_goals, goals
-            for ev in hal.drain_events():
-                cyc.events.append(ev)
-                self.log.warning("%s", _event_line(ev))
-                if pub is not None:
-                    pub.event(ev)
+            self._record_events(cyc, hal.drain_events(), pub)
             if pub is not None and pub.due(loop.k):
                 pub.state(loop.k, self._live_state(t_g, closed, stance, reading, prev_goals, present, blend))
             if loop.wait():
@@ -328,8 +325,15 @@ class Firmware:
                 self.log.error("%s failed: %s", step.__name__, e)
 
     # ------------------------------------------------------------ records
+    def _record_events(self, cyc, events: list[dict], pub=None) -> None:
+        for ev in events:
+            cyc.events.append(ev)
+            self.log.warning("%s", _event_line(ev))
+            if pub is not None:
+                pub.event(ev)
+
     def _warn_overrun(self, t_g: float) -> None:
-        now = time.monotonic()
+        now = self.hal.clock.now_s()   # the HAL's clock: virtual time in a simulator
         if now - self._last_warn >= OVERRUN_WARN_EVERY_S:
             self.log.warning("loop overrun at t=%.2f s: %d periods skipped so far (%d overruns)",
                              t_g, self.loop.missed, self.loop.overruns)

@@ -2,8 +2,8 @@
 
 Joints reach their goals at once; each leg reports the contact state a pattern
 function gives (default: the ideal pattern it is told, i.e. gamma = 1); the clock is
-virtual and only advances when the firmware sleeps (optionally burning a given
-compute time per tick, to test overruns).
+virtual and only advances when the firmware sleeps, or by `write_s` at each joint
+write (a slow tick, to test overruns).
 """
 from __future__ import annotations
 
@@ -25,9 +25,10 @@ class ManualClock:
 
 
 class _Joints:
-    def __init__(self, n: int):
+    def __init__(self, n: int, clock, write_s: float):
         self.present = [0.0] * n
         self.writes = 0
+        self.clock, self.write_s = clock, write_s
 
     def read(self):
         return list(self.present)
@@ -35,6 +36,8 @@ class _Joints:
     def write(self, goals_rad):
         self.present = list(goals_rad)
         self.writes += 1
+        if self.write_s:
+            self.clock.advance(self.write_s)
 
 
 class _Contacts:
@@ -48,9 +51,11 @@ class _Contacts:
 
 
 class LoopbackHal(Hal):
-    def __init__(self, board, pattern=None, clock=None):
+    def __init__(self, board, pattern=None, clock=None, write_s: float = 0.0):
+        """`write_s` > 0 needs a clock with `advance()` (the default ManualClock)."""
         n_legs = len(board.legs)
-        super().__init__(board, clock or ManualClock(), _Joints(len(board.joints)), None, is_simulated=True)
+        clock = clock or ManualClock()
+        super().__init__(board, clock, _Joints(len(board.joints), clock, write_s), None, is_simulated=True)
         self.contacts = _Contacts(self)
         self.pattern = pattern or (lambda t_s: [CONTACT] * n_legs)
         self.sensor_fault: str | None = None

@@ -59,14 +59,11 @@ class HardwareHal(Hal):
         if sync_read_xl is None:
             sync_read_xl = board.sync_read_present
         buses = ", ".join(f"{b.name} ({b.device})" for b in board.buses)
-        joints = Guarded(DynamixelJoints(board, clock, self._emit, sync_read_xl=sync_read_xl, sysfs_root=sysfs_root),
+        joints = Guarded(DynamixelJoints(board, clock, self.emit, sync_read_xl=sync_read_xl, sysfs_root=sysfs_root),
                          f"Dynamixel bus {buses}", board.buses[0].name if len(board.buses) == 1 else "dynamixel")
         i2c = bus_path(board.sensors.i2c_bus)
-        contacts = Guarded(Mpr121Contacts(board, clock, self._emit, mpr121), f"I2C bus {i2c}", i2c)
+        contacts = Guarded(Mpr121Contacts(board, clock, self.emit, mpr121), f"I2C bus {i2c}", i2c)
         super().__init__(board=board, clock=clock, joints=joints, contacts=contacts, is_simulated=False)
-
-    def _emit(self, kind: str, **data) -> None:
-        self.emit(kind, **data)
 
     def configure(self) -> None:
         self.joints.configure()

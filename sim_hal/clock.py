@@ -31,7 +31,3 @@ class VirtualClock:
             delay = (self._now - self._sim0) - (time.monotonic() - self._wall0)
             if delay > 0:
                 time.sleep(delay)
-
-    def spend(self, seconds: float) -> None:
-        """Let compute time pass (a simulated slow tick), integrating the world."""
-        self.sleep_until(self._now + seconds)

@@ -14,7 +14,6 @@ MuJoCo is imported only here, inside functions: `pip install 'polypod[physics]'`
 from __future__ import annotations
 
 import math
-from dataclasses import replace
 
 import numpy as np
 
@@ -92,7 +91,6 @@ class PhysicsSim(Hal):
         self._clamping = np.zeros(self._nu, dtype=bool)
         self._thresholds = [leg.threshold_counts for leg in board.legs]
         self._touch_adr = np.array([self.model.sensor_adr[name(S, f"touch_{leg.name}")] for leg in board.legs])
-        self._modules = np.array([name(B, f"module_{i}") for i in range(1, board.modules + 1)])
         G = mj.mjtObj.mjOBJ_GEOM
         self._bellies = np.array([name(G, f"belly_{i}") for i in range(1, board.modules + 1)])
         self._lift_qadr = np.array([self.model.jnt_qposadr[name(J, f"lift_{leg.name}")] for leg in board.legs])
@@ -199,14 +197,5 @@ class PhysicsSim(Hal):
         xy = self.data.geom_xpos[self._bellies, :2].mean(axis=0)
         return float(xy[0]), float(xy[1])
 
-    def module_poses(self) -> np.ndarray:
-        """World positions of the body joints (N x 3), head first: for tests and plots."""
-        return self.data.xpos[self._modules].copy()
-
     def health(self) -> dict:
         return {"sim_time_s": float(self.data.time)}
-
-
-def with_params(base: PhysicsParams | None = None, **changes) -> PhysicsParams:
-    """`dataclasses.replace` on the defaults: a study's one-line way to vary physics."""
-    return replace(base or DEFAULT, **changes)

@@ -177,6 +177,28 @@ def test_overrun_skips_periods_and_gait_time_follows_deadlines(board12):
     assert res.cycles[1]["t_s"] == pytest.approx(12.0)
 
 
+def test_overrun_warnings_are_throttled_on_the_hal_clock(board12):
+    # every tick takes 15 ms of the loopback's clock at 100 Hz: each one overruns. The
+    # 2 cycles walk 12 s of that clock in far less wall time; one warning per 5 s of HAL
+    # time is 3 (at 0, 5 and 10 s of walking), where the wall clock would allow only 1.
+    import logging
+
+    class Count(logging.Handler):
+        lines: list = []
+
+        def emit(self, record):
+            if "loop overrun" in record.getMessage():
+                self.lines.append(record.getMessage())
+    log = logging.getLogger("polypod.test.overrun")
+    log.setLevel(logging.WARNING)
+    log.propagate = False
+    counter = Count()
+    log.addHandler(counter)
+    res = Firmware(board12, LoopbackHal(board12, write_s=0.015), log=log).run(2)
+    assert res.summary["overruns"] > 500
+    assert len(counter.lines) == 3
+
+
 def test_a_run_until_stopped_keeps_flat_memory_and_full_summary():
     from polypod import boards
     from polypod.firmware.runtime import KEEP_LAST_CYCLES

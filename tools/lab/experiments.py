@@ -191,16 +191,13 @@ def measured_slip(board, seed: int = 1, cycles: int = 4):
     hal = KinematicSim(board, terrain="flat", seed=seed)
     t_steady = board.loop.ramp_s + board.gait.period_s
     xy, touching = [], []
-    read = hal.contacts.read
 
-    def read_and_record():
+    def record(t_s, stance, reading, goals):   # the runtime's probe: every walking tick
         if hal.clock.now_s() >= t_steady:
             tr = hal.truth()
             xy.append([(x, y) for x, y, _ in tr.toe_m])
             touching.append(tr.toe_touching)
-        return read()
-    hal.contacts.read = read_and_record
-    res = Firmware(board, hal, make_controller(board, "open:0"), log=_quiet()).run(cycles)
+    res = Firmware(board, hal, make_controller(board, "open:0"), log=_quiet(), probe=record).run(cycles)
     angles = slip_angles_from_trajectories(xy, 0.0, touching)   # the initial heading is +x
     beta, pr = slip_distribution(angles)
     steady = [c["displacement_bl"] for c in res.cycles[1:]]

@@ -16,7 +16,6 @@ in a paired design). `bench` times the same, firmware included.
 """
 from __future__ import annotations
 
-import argparse
 import math
 import statistics
 
@@ -202,14 +201,3 @@ def register(subparsers) -> None:
     from polypod.lab.runner import add_options
     add_options(p)
     p.set_defaults(func=handler)
-
-
-def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="polypod")
-    register(ap.add_subparsers(dest="command", required=True))
-    args = ap.parse_args(argv)
-    return args.func(args)
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())
