@@ -91,6 +91,7 @@ class PhysicsSim(Hal):
         self._clamping = np.zeros(self._nu, dtype=bool)
         self._thresholds = [leg.threshold_counts for leg in board.legs]
         self._touch_adr = np.array([self.model.sensor_adr[name(S, f"touch_{leg.name}")] for leg in board.legs])
+        self._modules = np.array([name(B, f"module_{i}") for i in range(1, board.modules + 1)])
         G = mj.mjtObj.mjOBJ_GEOM
         self._bellies = np.array([name(G, f"belly_{i}") for i in range(1, board.modules + 1)])
         self._lift_qadr = np.array([self.model.jnt_qposadr[name(J, f"lift_{leg.name}")] for leg in board.legs])
