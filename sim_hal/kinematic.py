@@ -70,7 +70,7 @@ regime), found by damped Newton warm-started from the last step. The weight the
 chain carries (sagging modules) goes to the other supports; a common factor on all
 normal forces does not change the balance, so it needs no bookkeeping.
 
-Sensors: per leg, MPR121-like counts from the toe load (`sim_hal.counts`), through
+Sensors: per leg, MPR121-like counts from the toe load (`polypod.sim.counts`), through
 `hal.interfaces.contact_state` with the leg's threshold.
 
 Limits (what this model cannot show): no collisions with block faces (toes and

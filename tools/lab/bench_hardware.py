@@ -1,5 +1,5 @@
 """Hardware-backend figures for `polypod bench`: the real Dynamixel backend over the
-real dynamixel-sdk and a pseudo-terminal to the servo emulator (tests/emulators), side
+real dynamixel-sdk and a pseudo-terminal to the servo emulator (polypod.emulators), side
 by side with one write-with-reply per servo on the same emulator, in one run.
 
 Benchmarks, never test assertions. Bytes are counted where the emulator receives
@@ -35,11 +35,7 @@ def _pct(values, q):
 
 
 def _emulator():
-    try:
-        from polypod.emulators.dynamixel_emulator import DynamixelEmulator, servos_for_board
-    except ModuleNotFoundError:
-        raise RuntimeError("the hardware bench needs the servo emulator in tests/emulators (run it from a "
-                           "checkout)") from None
+    from polypod.emulators.dynamixel_emulator import DynamixelEmulator, servos_for_board
     return DynamixelEmulator, servos_for_board
 
 
