@@ -99,17 +99,17 @@ class ContactModel:
         if samples < 1:
             raise ValueError("samples must be >= 1")
         geo, g = board.geometry, Gait(board)
-        n = g.n
+        n = g.modules
         self.p_1 = p_1
         self.d_l, self.h_l = geo.d_l_m, geo.h_l_m
-        phi = stance_phases_rad(g.duty, samples)                       # each leg's own phase
+        phi = stance_phases_rad(g.duty_factor, samples)                       # each leg's own phase
         # tau_b - lag of module k at a leg's own contact phase phi: left phi + coord,
         # right phi - pi + coord (its phase runs pi ahead) [R2]
         side = np.repeat([0.0, math.pi], n)[:, None]
-        unit_pitch = np.cos(2.0 * (phi[None, :] + g.coord - side) + g.vphase)  # theta_v / A_v
-        theta_leg = g.leg_amp * np.cos(phi / (2.0 * g.duty))            # stance branch of leg_angle
+        unit_pitch = np.cos(2.0 * (phi[None, :] + g.coordination_rad - side) + g.vertical_phase_rad)  # theta_v / A_v
+        theta_leg = g.leg_amplitude_rad * np.cos(phi / (2.0 * g.duty_factor))            # stance branch of leg_angle
         reach = geo.h_l1_m + geo.h_l2_m
-        d_s = reach * (math.sin(g.leg_amp) - np.sin(theta_leg))          # [R3]
+        d_s = reach * (math.sin(g.leg_amplitude_rad) - np.sin(theta_leg))          # [R3]
         ratio = np.minimum(d_s / geo.h_l2_m, 1.0)
         dh = geo.h_l2_m * (1.0 - np.sqrt(1.0 - ratio * ratio))          # cos(asin(x)) = sqrt(1 - x^2)
         dh = np.broadcast_to(dh, unit_pitch.shape)

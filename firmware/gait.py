@@ -40,34 +40,34 @@ class Gait:
 
     def __init__(self, board, coordination_shift_rad: float = 0.0):
         g = board.gait
-        self.n = board.modules
+        self.modules = board.modules
         self.period_s = g.period_s
-        self.duty = g.duty_factor
-        self.body_amp = g.body_amplitude_rad
-        self.leg_amp = g.leg_amplitude_rad
-        self.lift = g.lift_angle_rad
-        self.vphase = g.vertical_phase_rad
-        self.omega = TWO_PI / g.period_s                      # body phase rate, rad/s
-        self.lift_lead_rad = self.omega * g.lift_lead_s
+        self.duty_factor = g.duty_factor
+        self.body_amplitude_rad = g.body_amplitude_rad
+        self.leg_amplitude_rad = g.leg_amplitude_rad
+        self.lift_rad = g.lift_angle_rad
+        self.vertical_phase_rad = g.vertical_phase_rad
+        self.omega_rad_s = TWO_PI / g.period_s                      # body phase rate, rad/s
+        self.lift_lead_rad = self.omega_rad_s * g.lift_lead_s
         # coordination_shift_rad exists for experiments (e.g. the pi-shifted control)
-        self.coord = coordination_offset_rad(g.xi, self.n) + coordination_shift_rad
-        self.lags = [TWO_PI * g.xi * k / self.n for k in range(self.n)]
+        self.coordination_rad = coordination_offset_rad(g.xi, self.modules) + coordination_shift_rad
+        self.lags_rad = [TWO_PI * g.xi * k / self.modules for k in range(self.modules)]
 
     def sample(self, t_s: float, a_v_rad: float, out: list[float], stance: list[bool]) -> None:
         """Fill `out` (4N joint targets, board joint order) and `stance` (2N legs, L then R)."""
-        tau_b = self.omega * t_s
-        tau_c = tau_b - self.coord
-        n, duty, two_pi_d = self.n, self.duty, TWO_PI * self.duty
-        cos, lag_of = math.cos, self.lags
+        tau_b = self.omega_rad_s * t_s
+        tau_c = tau_b - self.coordination_rad
+        n, duty, two_pi_d = self.modules, self.duty_factor, TWO_PI * self.duty_factor
+        cos, lag_of = math.cos, self.lags_rad
         for k in range(n):
             lag = lag_of[k]
             j = 4 * k
-            out[j] = self.body_amp * cos(tau_b - lag)
-            out[j + 1] = a_v_rad * cos(2.0 * (tau_b - lag) + self.vphase)
+            out[j] = self.body_amplitude_rad * cos(tau_b - lag)
+            out[j + 1] = a_v_rad * cos(2.0 * (tau_b - lag) + self.vertical_phase_rad)
             ph_l = (tau_c - lag) % TWO_PI
             if ph_l >= TWO_PI:       # float % can return the modulus itself for -tiny
                 ph_l = 0.0
-            out[j + 2] = leg_angle(ph_l, duty, self.leg_amp)
+            out[j + 2] = leg_angle(ph_l, duty, self.leg_amplitude_rad)
             # not (ph_l + pi) % 2 pi: that rounds to 0 at the boundary and puts both legs in stance
             ph_r = ph_l + math.pi if ph_l < math.pi else ph_l - math.pi
             stance[k] = ph_l < two_pi_d
@@ -78,17 +78,17 @@ class Gait:
             else:
                 swing_l, swing_r = not stance[k], not stance[n + k]
             # one cable motor: it can lift one leg of the pair, never both
-            out[j + 3] = self.lift if swing_l and not swing_r else (-self.lift if swing_r and not swing_l else 0.0)
+            out[j + 3] = self.lift_rad if swing_l and not swing_r else (-self.lift_rad if swing_r and not swing_l else 0.0)
 
     def targets(self, t_s: float, a_v_rad: float) -> tuple[list[float], list[bool]]:
-        out, stance = [0.0] * (4 * self.n), [False] * (2 * self.n)
+        out, stance = [0.0] * (4 * self.modules), [False] * (2 * self.modules)
         self.sample(t_s, a_v_rad, out, stance)
         return out, stance
 
     def right_leg_angle(self, t_s: float, module: int) -> float:
         """theta_leg,r = theta_leg,l(tau_c + pi) of module 1..N (positive toward the head)."""
-        ph = (self.omega * t_s - self.coord - self.lags[module - 1] + math.pi) % TWO_PI
-        return leg_angle(ph, self.duty, self.leg_amp)
+        ph = (self.omega_rad_s * t_s - self.coordination_rad - self.lags_rad[module - 1] + math.pi) % TWO_PI
+        return leg_angle(ph, self.duty_factor, self.leg_amplitude_rad)
 
 
 @dataclass
@@ -104,7 +104,7 @@ class AmplitudeBlend:
     about 1.1 periods.
     """
 
-    omega: float
+    omega_rad_s: float
     value_rad: float = 0.0
     rate_rad_s: float = 0.0
     target_rad: float = 0.0
@@ -113,7 +113,7 @@ class AmplitudeBlend:
         self.target_rad = a_v_rad
 
     def step(self, dt_s: float) -> float:
-        w = self.omega
+        w = self.omega_rad_s
         # exact-enough semi-implicit integration; dt << 1/omega at any useful loop rate
         acc = w * w * (self.target_rad - self.value_rad) - 2.0 * w * self.rate_rad_s
         self.rate_rad_s += acc * dt_s

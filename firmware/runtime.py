@@ -221,7 +221,7 @@ class Firmware:
         goals, prev_goals = [0.0] * n_j, [0.0] * n_j
         stance = [False] * self.n_legs
         a_v = self.controller.initial_rad()
-        blend = AmplitudeBlend(gait.omega, a_v, 0.0, a_v)
+        blend = AmplitudeBlend(gait.omega_rad_s, a_v, 0.0, a_v)
         half_s = gait.period_s / 2.0
         k0 = loop.k
         slot, closed = 0, 0

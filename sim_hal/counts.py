@@ -13,10 +13,23 @@ same seed), rounded to whole counts and kept in the chip's 10-bit range.
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 COUNTS_MAX = 1023          # MPR121 filtered data is 10 bits
 _BLOCK = 4096              # noise samples drawn at a time
+
+
+@dataclass(frozen=True)
+class ToeSensor:
+    """The one toe-sensor parameter set both simulators start from."""
+    suspended_counts: float = 220.0   # paper: suspended reads > 200
+    grounded_counts: float = 3.0      # paper: grounded reads < 5
+    noise_counts: float = 1.5         # ASSUMPTION: filtered-data noise, counts (1 sigma)
+
+
+TOE_SENSOR = ToeSensor()
 
 
 class ToeCounts:

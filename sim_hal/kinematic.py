@@ -89,7 +89,7 @@ from pathlib import Path
 from polypod.boards.servos import MODELS
 from polypod.hal.interfaces import ContactReading, Hal, HalFault, contact_state
 from polypod.sim.clock import VirtualClock
-from polypod.sim.counts import ToeCounts
+from polypod.sim.counts import TOE_SENSOR, ToeCounts
 from polypod.sim.terrain import Terrain, make_terrain
 
 
@@ -149,9 +149,9 @@ class KinematicParams:
     chain_sag_ratio: float = _ID["chain_sag_ratio"]
     support_neighbours: int = 1     # ASSUMPTION: modules each side whose footholds set the carried plane
     # Toe sensor (paper: suspended > 200, grounded < 5, contact below 50)
-    suspended_counts: float = 220.0
-    grounded_counts: float = 3.0
-    count_noise: float = 1.5        # ASSUMPTION: filtered-data noise, counts (1 sigma)
+    suspended_counts: float = TOE_SENSOR.suspended_counts   # polypod.sim.counts.ToeSensor, shared
+    grounded_counts: float = TOE_SENSOR.grounded_counts
+    count_noise: float = TOE_SENSOR.noise_counts
     toe_full_load_fraction: float = 0.5  # ASSUMPTION: load that presses the toe fully home / module weight
     # Numerics
     slip_regularisation_m_s: float = 1e-3  # eps of the smoothed Coulomb law; << toe speeds (~2 cm/s)

@@ -21,6 +21,7 @@ import math
 from dataclasses import dataclass
 
 from polypod.boards.servos import MODELS
+from polypod.sim.counts import TOE_SENSOR
 
 
 
@@ -99,9 +100,9 @@ class PhysicsParams:
 
     # ---- toe sensor (MPR121 counts from the toe's normal load: sim_hal/counts.py, shared
     # with the kinematic simulator so both sensors look alike to the firmware)
-    counts_suspended: float = 220.0             # paper: suspended reads > 200
-    counts_grounded: float = 3.0                # paper: grounded reads < 5
-    counts_noise: float = 1.5                   # estimate: filtered-data noise, 1 sigma (as the kinematic sim)
+    counts_suspended: float = TOE_SENSOR.suspended_counts   # polypod.sim.counts.ToeSensor, shared
+    counts_grounded: float = TOE_SENSOR.grounded_counts     # with the kinematic simulator
+    counts_noise: float = TOE_SENSOR.noise_counts
     toe_full_load_frac: float = 0.5
     # estimate: the toe's sprung plunger ("a slight range of linear motion", paper) is
     # fully pressed at this fraction of one module's weight (as the kinematic sim);

@@ -1,5 +1,6 @@
-"""Every experiment runs from the CLI in a short mode; rows carry the documented keys
-and every figure is finite. `polypod plot` draws both figures of a run."""
+"""Every experiment runs from the CLI in a short mode; rows carry the documented keys,
+every figure is finite and the results that can be known beforehand hold (the A_v an
+open-loop condition names is the one applied; no gain, no A_v). `polypod plot` draws both figures of a run."""
 import json
 import math
 
@@ -41,6 +42,14 @@ def test_experiment_short_mode(capsys, name):
             assert finite(r[SWEPT[name]])
         if r.get("baseline"):
             assert finite(r["diff_blc"])
+        assert 0.0 <= r["gamma_mean"] <= 1.0 and r["speed_blc_std"] >= 0.0
+        if r["controller"] == "open" and finite(r.get("a_v_deg")):
+            # an open-loop condition applies the A_v it names, from its first tick to its last
+            assert r["a_v_deg_mean"] == pytest.approx(r["a_v_deg"], abs=1e-9)
+    if name == "kp-sweep":
+        # A_v = K_p (1 - gamma_s): none without gain, some with it on rugose ground (gamma < 1)
+        assert [r["k_p_deg"] for r in rows] == [0, 30, 60, 90, 120, 150, 180]
+        assert rows[0]["a_v_deg_mean"] == 0.0 and all(r["a_v_deg_mean"] > 0.0 for r in rows[1:])
     if name == "feedback":
         assert [r["controller"] for r in rows] == ["open", "open", "feedback", "model", "seek"]
         assert rows[0]["a_v_deg"] == 0 and rows[1]["condition"] == "best fixed A_v"

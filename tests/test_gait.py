@@ -117,7 +117,7 @@ def test_step_of_a_v_makes_no_jump(board12, a0, a1):
     """Through a step of A_v, no joint target changes between ticks by more than the
     gait's own largest change of that joint at the larger amplitude."""
     g, dt = Gait(board12), board12.loop.period_s
-    blend = AmplitudeBlend(g.omega, math.radians(a0), 0.0, math.radians(a0))
+    blend = AmplitudeBlend(g.omega_rad_s, math.radians(a0), 0.0, math.radians(a0))
     prev = own_prev = None
     worst = [0.0] * 24
     own = [0.0] * 24

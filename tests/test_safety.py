@@ -29,7 +29,15 @@ def strict_board():
 
 
 def test_a_goal_jump_travelled_at_the_servos_speed_is_no_fault():
-    run(TrackingMonitor(strict_board()), speed_deg_s=354.0)     # 0.34 s of travel, 0.1 s allowed: fine
+    m = TrackingMonitor(strict_board())
+    run(m, speed_deg_s=354.0)     # 0.34 s of travel, 0.1 s allowed: fine
+    # the expected angle went up the 354 deg/s path to the goal (+60), and the servo never lagged
+    assert math.degrees(m.expected[LIFT]) == pytest.approx(60.0)
+    assert m.since[LIFT] is None
+    # the same servo 3 times slower is off that path: what the monitor watches is the speed
+    slow = TrackingMonitor(strict_board())
+    with pytest.raises(TrackingFault):
+        run(slow, speed_deg_s=354.0 / 3)
 
 
 def test_a_servo_slower_than_its_rating_is_a_fault():
@@ -59,3 +67,8 @@ def test_unread_joints_keep_their_state_and_goals_are_clamped():
         present = [0.0] * 24
         present[LIFT] = min(math.radians(75), math.radians(354) * DT * k)
         m.check(k * DT, goals, present if k % 12 == 0 else [None] * 24)   # read once every 12 ticks
+    # the goal was clamped to 75 deg: the expected angle stopped there (unclamped it would be 120,
+    # and the servo, stopped at 75, would be a fault), and every unread joint kept its state
+    assert math.degrees(m.expected[LIFT]) == pytest.approx(75.0)
+    assert m.since[LIFT] is None
+    assert m.expected[:LIFT] == [0.0] * LIFT and all(s is None for s in m.since)

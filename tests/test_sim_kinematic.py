@@ -339,3 +339,14 @@ def test_the_same_seed_gives_the_same_run_and_another_seed_another():
     assert a[2] == b[2]
     assert a[2] != c[2]
     assert [counts for _, counts in a[2]] != [counts for _, counts in c[2]]
+
+
+def test_both_simulators_start_from_one_toe_sensor():
+    from polypod.sim.counts import TOE_SENSOR
+    from polypod.sim.kinematic import KinematicParams
+    from polypod.sim.physics_params import PhysicsParams
+    k, p = KinematicParams(), PhysicsParams()
+    assert (k.suspended_counts, k.grounded_counts, k.count_noise) == (220.0, 3.0, 1.5)
+    assert (p.counts_suspended, p.counts_grounded, p.counts_noise) == (k.suspended_counts, k.grounded_counts,
+                                                                      k.count_noise)
+    assert TOE_SENSOR.suspended_counts == 220.0

@@ -153,9 +153,9 @@ def flat_ground(board, samples_per_cycle: int = 720) -> FlatGround:
     g, geo = Gait(board), board.geometry
     period = g.period_s
     tau_b = TWO_PI * np.arange(samples_per_cycle + 1) / samples_per_cycle
-    lags = np.asarray(g.lags)
+    lags = np.asarray(g.lags_rad)
     rel = tau_b[:, None] - lags[None, :]                         # (T+1, N)
-    yaw_joint = g.body_amp * np.cos(rel)
+    yaw_joint = g.body_amplitude_rad * np.cos(rel)
     # joint 1 turns module 1 against the head only: a common rotation the mean heading removes
     psi = np.cumsum(yaw_joint, axis=1)
     fwd = np.stack([-np.sin(psi), np.cos(psi)], axis=-1)        # module forward (x right, y forward)
@@ -164,10 +164,10 @@ def flat_ground(board, samples_per_cycle: int = 720) -> FlatGround:
     joint = np.concatenate([np.zeros((len(tau_b), 1, 2)), -s * np.cumsum(fwd, axis=1)[:, :-1]], axis=1)
     centre = joint - 0.5 * s * fwd
     pivot = joint - geo.d_l_m * fwd
-    ph_l = np.mod(rel - g.coord, TWO_PI)
+    ph_l = np.mod(rel - g.coordination_rad, TWO_PI)
     ph_r = np.mod(ph_l + math.pi, TWO_PI)
-    th_l = leg_angle_np(ph_l, g.duty, g.leg_amp)[..., None]
-    th_r = leg_angle_np(ph_r, g.duty, g.leg_amp)[..., None]      # positive toward the head
+    th_l = leg_angle_np(ph_l, g.duty_factor, g.leg_amplitude_rad)[..., None]
+    th_r = leg_angle_np(ph_r, g.duty_factor, g.leg_amplitude_rad)[..., None]      # positive toward the head
     reach, lat = geo.h_l1_m + geo.h_l2_m, geo.leg_pivot_lateral_m
     toe_l = pivot + lat * left + reach * (np.cos(th_l) * left + np.sin(th_l) * fwd)
     toe_r = pivot - lat * left + reach * (-np.cos(th_r) * left + np.sin(th_r) * fwd)
@@ -179,7 +179,7 @@ def flat_ground(board, samples_per_cycle: int = 720) -> FlatGround:
     x = c * rel_xy[..., 0] - sn * rel_xy[..., 1]
     y = sn * rel_xy[..., 0] + c * rel_xy[..., 1]
     toe_body = np.stack([x, y], axis=-1)
-    stance = np.concatenate([ph_l, ph_r], axis=1) < TWO_PI * g.duty
+    stance = np.concatenate([ph_l, ph_r], axis=1) < TWO_PI * g.duty_factor
     dt = period / samples_per_cycle
     step = np.diff(toe_body, axis=0) / dt                        # body-frame toe velocity
     step_stance = stance[:-1] & stance[1:]
