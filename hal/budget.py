@@ -19,7 +19,7 @@ import math
 from dataclasses import dataclass
 
 from polypod.boards.servos import MODELS
-from polypod.hal.dynamixel import HEALTH_PERIOD_S
+from polypod.hal.dynamixel import HEALTH_PERIOD_S, xl_read_period_s
 from polypod.hal.dynamixel_table import AX_HEALTH_SIZE, XL_HEALTH_SIZE, XL_POS_HEALTH_SIZE
 from polypod.hal.interfaces import HalConfigError
 from polypod.hal.mpr121 import MODE_CHECK_PERIOD_S
@@ -96,9 +96,9 @@ def transactions(board, sync_read_xl: bool | None = None) -> list[Transaction]:
             add("1.0 read, one AX-12A position (round-robin)", *read1(2), 1, "other")
             add("  same, with its voltage and temperature", *read1(AX_HEALTH_SIZE),
                 max(health_every, len(ax)) / len(ax), "other")
-        if xl and not sync_read_xl:
+        if xl and not sync_read_xl:      # often enough that a silence past the error budget is seen
             add(f"2.0 sync read, {len(xl)} XL430 voltage and temperature", *sync_read2(len(xl), XL_HEALTH_SIZE),
-                health_every, "other")
+                max(1.0, xl_read_period_s(bus) * rate), "other")
     s = board.sensors
     for chip in s.chips:
         es = [leg.electrode for leg in board.legs if leg.chip == chip.name]

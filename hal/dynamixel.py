@@ -31,6 +31,12 @@ STATUS_RETURN_ALL = 2    # every instruction answered: configuration writes are 
 HEALTH_PERIOD_S = 1.0    # voltage, temperature and error bits of every servo about this often
 
 
+def xl_read_period_s(bus_cfg) -> float:
+    """How often the XL430s are read when their positions are not read every tick:
+    twice within the bus's error budget, so a servo silent past it is always seen."""
+    return min(HEALTH_PERIOD_S, bus_cfg.error_budget_s / 2)
+
+
 def _retry(port: DxlPort, attempt):
     """Start-up transactions get one retry (after the line settles)."""
     result = attempt()
@@ -78,6 +84,7 @@ class _Servo:
     model: ServoModel
     bus: str
     failing_since: float | None = None
+    heard_t: float | None = None         # its last valid reply: a silence is measured from there
     faulted: bool = False
     health_t: float = -math.inf
     voltage_v: float | None = None
@@ -352,7 +359,7 @@ class DynamixelJoints:
             else:
                 self._xl_sync_read(bus, [s], now, out, positions=False, health=True)
             return
-        if bus.xl and not self.sync_read_xl and now - bus.xl_health_t >= HEALTH_PERIOD_S:
+        if bus.xl and not self.sync_read_xl and now - bus.xl_health_t >= xl_read_period_s(bus.cfg):
             bus.xl_health_t = now
             self._xl_sync_read(bus, [s for s in bus.xl if not s.faulted], now, out, positions=False, health=True)
             return
@@ -372,7 +379,7 @@ class DynamixelJoints:
         if value is None:
             self._failed(bus, s, now, error)
             return
-        self._answered(s)
+        self._answered(s, now)
         ticks, volt, temp = decode_status(s.model, s.model.present_addr, size, value)
         out[s.index] = ticks_to_joint(s.joint, ticks)
         s.hw_bits = error & AX_HW_BITS
@@ -398,7 +405,7 @@ class DynamixelJoints:
             if value is None:
                 self._failed(bus, s, now, error)
                 continue
-            self._answered(s)
+            self._answered(s, now)
             ticks, volt, temp = decode_status(s.model, addr, size, value)
             if positions:
                 out[s.index] = ticks_to_joint(s.joint, ticks)
@@ -414,18 +421,20 @@ class DynamixelJoints:
                 s.hw_bits = 0
             self._judge(s, error_names(2, error, s.hw_bits))
 
-    def _answered(self, s: _Servo) -> None:
+    def _answered(self, s: _Servo, now: float) -> None:
         s.failing_since = None
+        s.heard_t = now
 
     def _failed(self, bus: _Bus, s: _Servo, now: float, error) -> None:
         """A missing or unusable reply: ride through until the servo's error budget runs out."""
         s.dropped += 1
         self.counters["dropped_replies"] += 1
         if s.failing_since is None:
-            s.failing_since = now
+            # silent since its last valid reply, not since this read: a servo read every
+            # few ticks may have been silent for most of that already
+            s.failing_since = now if s.heard_t is None else s.heard_t
             why = "no reply" if error is None else f"bad status 0x{error:02X}"
             self.emit("dropped_reply", joint=s.name, id=s.id, bus=bus.cfg.name, message=f"{s.name}: {why}")
-            return
         if now - s.failing_since >= bus.cfg.error_budget_s:
             s.faulted = True
             raise HalFault(f"{s.name} (ID {s.id} on {bus.cfg.device}) has not answered for "

@@ -23,7 +23,8 @@ def test_transactions_of_the_12_legged_board_by_hand(board12):
     ax = t["1.0 read, one AX-12A position (round-robin)"]
     assert (ax.bytes_out, ax.bytes_in, ax.time_ms) == (8, 8, pytest.approx(0.16 + 1.0))  # + 1 ms latency
     xl = t["2.0 sync read, 12 XL430 voltage and temperature"]
-    assert (xl.bytes_out, xl.bytes_in, xl.every_ticks) == (26, 12 * 14, 100)       # 14 + 12; 11 + 3 each
+    # 14 + 12; 11 + 3 each; every 0.25 s: twice within the bus's 0.5 s error budget
+    assert (xl.bytes_out, xl.bytes_in, xl.every_ticks) == (26, 12 * 14, 25)
     i2c = t["MPR121 a (0x5A) block read, 24 bytes"]
     assert i2c.time_ms == pytest.approx((30 + 9 * 24) / 100e3 * 1e3)               # 246 bits at 100 kHz
     ecr = t["MPR121 a ECR read-back (reset check)"]
@@ -83,8 +84,9 @@ def test_the_backend_puts_on_the_wire_what_the_budget_counts(tmp_path):
             emu.drain()
             t = by_what(board)
             per_tick = t["1.0 sync write, 12 AX-12A goals"].bytes_out + t["2.0 sync write, 12 XL430 goals"].bytes_out
-            expected = 100 * per_tick + 99 * 8 + 26      # 99 AX reads, one XL health sync read
-            assert emu.bytes_received - n0 == expected == 12618
+            # 96 AX reads and 4 XL health sync reads: every 0.25 s, half the 0.5 s error budget
+            expected = 100 * per_tick + 96 * 8 + 4 * 26
+            assert emu.bytes_received - n0 == expected == 12672
         finally:
             j.deactivate()
             j.close()

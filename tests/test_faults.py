@@ -456,3 +456,18 @@ def test_two_servos_with_one_id_are_named_by_every_tool(twins, capsys, argv):
     assert code != 0 and f"replies from ID {TWIN} are garbled: two servos may share it" in text, text
     assert emu.count("write") == 0 and emu.count("sync_write") == 0     # nothing renumbered, set up or moved
     assert all(s.id == TWIN for s in emu.servos if s.model == "ax12a" and s.id in (TWIN, 99))
+
+
+# ------------------------------------------------------------------ every servo heard within its budget
+def test_an_xl430_silent_for_one_second_is_a_fault_as_an_ax12a_is(robot, tmp_path, capsys):
+    emu, _, path = robot
+    xl = emu.servo(21)                                       # body_yaw_2, a 2XL430 axis; budget 0.5 s
+
+    def outage():
+        xl.silent = True
+        time.sleep(1.0)
+        xl.silent = False
+    when_walking(emu, lambda: threading.Thread(target=outage, daemon=True).start())
+    code, out, (_, cycles, summary) = run_hardware(path, tmp_path, capsys)
+    assert code == 3, out.err
+    assert "body_yaw_2 (ID 21" in summary["stop_reason"] and "has not answered for" in summary["stop_reason"]
