@@ -15,7 +15,8 @@ reset by a brown-out answers without an error but sits in stop mode reading 0 co
 (every toe "in contact"): so about once a second, one chip a tick, its ECR is read
 back; if it is not what configure wrote, the chip is configured again and its legs
 are UNKNOWN for that tick. smbus2 is imported inside functions so the simulator runs
-on any machine.
+on any machine. A `sensors.i2c_bus` that is the path of a Unix socket is `polypod
+emulate`'s I2C stand-in (hal/i2c_socket.py).
 """
 from __future__ import annotations
 
@@ -73,9 +74,17 @@ def bus_path(i2c_bus) -> str:
 
 
 def open_bus(i2c_bus):
-    """smbus2.SMBus, or one HalConfigError line naming the bus and the fix."""
-    import smbus2
+    """smbus2.SMBus (or, for the path of a Unix socket, `polypod emulate`'s stand-in),
+    or one HalConfigError line naming the bus and the fix."""
+    from polypod.hal.i2c_socket import SocketI2CBus, is_socket
     path = bus_path(i2c_bus)
+    if is_socket(i2c_bus):
+        try:
+            return SocketI2CBus(i2c_bus)
+        except OSError as e:
+            raise HalConfigError(f"I2C socket {path}: {e.strerror or e}: is polypod emulate still running? "
+                                 "(or set sensors.i2c_bus in the board)") from None
+    import smbus2
     try:
         return smbus2.SMBus(i2c_bus)
     except FileNotFoundError:

@@ -14,19 +14,21 @@ import time
 
 from polypod import boards
 
-EXTRA_BENCHES = (  # (title, "module:function"); each function(board_name) -> list[str]
-    ("models", "polypod.lab.bench_models:bench"),
-    ("hardware", "polypod.lab.bench_hardware:run"),
-    ("physics", "polypod.lab.sim_study:bench"),
-    ("studies at scale", "polypod.lab.bench_scale:run"),
-    ("live page and video", "polypod.lab.bench_live:run"),
+EXTRA_BENCHES = (  # (title, "module:function", in --quick); each function(board_name) -> list[str]
+    ("models", "polypod.lab.bench_models:bench", False),
+    ("hardware (real dynamixel-sdk over a pty to the package's servo emulator)", "polypod.lab.bench_hardware:run",
+     True),
+    ("physics", "polypod.lab.sim_study:bench", False),
+    ("studies at scale", "polypod.lab.bench_scale:run", False),
+    ("live page and video", "polypod.lab.bench_live:run", False),
 )
 
 
 def register(sub) -> None:
     p = sub.add_parser("bench", help="print performance figures (tick compute, simulator speed, start-up, memory)")
     p.add_argument("--board", action="append", default=None, help="board(s) to measure (default: both shipped)")
-    p.add_argument("--quick", action="store_true", help="skip the simulated-hour memory run and the extra benches")
+    p.add_argument("--quick", action="store_true", help="a few seconds: skip the simulated-hour memory run and the model and physics benches "
+                        "(the hardware bench stays)")
     p.set_defaults(func=bench)
 
 
@@ -156,10 +158,12 @@ def bench(args) -> int:
         if not args.quick:
             r1, r2, wall = rss_over_hour(board)
             print(f"  simulated hour ({wall:.0f} s wall): RSS {r1:.1f} MiB at 6 min, {r2:.1f} MiB at 60 min")
-            for title, target in EXTRA_BENCHES:
-                mod, fn = target.split(":")
-                print(f"  {title}:")
-                for line in getattr(importlib.import_module(mod), fn)(name):
-                    print(f"    {line}")
+        for title, target, quick in EXTRA_BENCHES:
+            if args.quick and not quick:
+                continue
+            mod, fn = target.split(":")
+            print(f"  {title}:")
+            for line in getattr(importlib.import_module(mod), fn)(name):
+                print(f"    {line}")
     print(f"polypod run: first tick {startup_s():.2f} s after start (target <= 0.5 s)")
     return 0
