@@ -110,7 +110,7 @@ def build_board(raw: dict, path: str, cal: dict | None = None, cal_path: str = "
     legs = _legs(r, raw["legs"], n, sensors.chips)
 
     # One lift motor and one shoulder motor per module (this robot): one leg up at a
-    # time, theta_r = -theta_l: both hold only at D = 0.5 (NOTES.md, "Leg lift").
+    # time, theta_r = -theta_l: both hold only at D = 0.5 (firmware/CONVENTIONS.md, "Gait").
     if gait["duty_factor"] != 0.5:
         raise r.fail("gait.duty_factor", f"{gait['duty_factor']:g} is not allowed: with one leg_lift and one "
                      "leg_yaw motor per module the gait needs 0.5")

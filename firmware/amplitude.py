@@ -52,7 +52,7 @@ class Feedback(AmplitudeController):
     """A_v(T+1) = K_p (gamma_0 - gamma_s(T)), clipped to [A_min, A_max].
 
     Below zero it clips (a negative amplitude is a phase flip, not less undulation);
-    a cycle without a valid sample holds A_v (NOTES.md, "Controller").
+    a cycle without a valid sample holds A_v (CONVENTIONS.md, "Controller").
     """
 
     name = "feedback"

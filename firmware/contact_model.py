@@ -3,7 +3,7 @@ gamma from terrain rugosity R_g and the vertical amplitude A_v.
 
 The `model` controller runs on it, so it lives with the firmware; Model 1 (speed
 from gamma) and the slip analysis are the lab's (`polypod.lab.speed_model`).
-Equations: `../shared/paper/NOTES.md` ("Model 1", "Model 2"). Where the paper is
+Equations: `CONVENTIONS.md` beside this file ("Model 2"). Where the paper is
 ambiguous polypod takes the readings below; the code cites them as [Rn].
 
 Model 2
@@ -12,7 +12,7 @@ Model 2
      given S = 1 the drop depth |Delta H| is half-normal, so
      Pr(|Delta H| > x | S = 1) = erfc(x / (sigma sqrt 2)) for x >= 0 and 1 for x < 0;
      the same for Pr(Delta H > x | S = 2). (Read literally, Pr(Delta H > h_r | S = 1)
-     with Delta H <= 0 would be 0: NOTES reads Delta H there as the depth of the drop.)
+     with Delta H <= 0 would be 0: CONVENTIONS.md reads Delta H there as the depth of the drop.)
 [R2] theta_v(t) of a leg is the pitch of the body joint at the front of its module
      (it lowers that module's leg pivot by d_l sin theta_v), over the leg's own ideal
      stance, from the gait including vertical_phase. Positive theta_v counts as

@@ -1,6 +1,6 @@
 """The paper's travelling-wave gait as pure functions over all modules at once.
 
-Equations and sign conventions: `../shared/paper/NOTES.md` ("Gait"). Per module i
+Equations and sign conventions: `CONVENTIONS.md` beside this file ("Gait", "Sign conventions"). Per module i
 (1..N from the head), with lag_i = 2 pi xi (i - 1) / N:
 
     body_yaw_i   = Theta_body cos(tau_b - lag_i)                       lateral wave

@@ -77,7 +77,7 @@ def smoothstep(x: float) -> float:
 class Firmware:
     def __init__(self, board, hal, controller: AmplitudeController | None = None, telemetry: Telemetry | None = None,
                  notifier=None, log: logging.Logger | None = None, gait: Gait | None = None, run_info: dict | None = None,
-                 stop_on_tracking: bool = True, probe=None):
+                 stop_on_tracking: bool = True, probe=None, tracking_hint: str = ""):
         self.board, self.hal = board, hal
         # probe(t_s, stance, reading, goals): called every walking tick after the goals are
         # computed and before they are written, for studies that watch a run from outside
@@ -97,6 +97,7 @@ class Firmware:
         # False only in simulated experiments: a joint jammed against a block is counted
         # (event "stall") and the walk goes on, as the paper's robot walked on
         self.stop_on_tracking = stop_on_tracking
+        self.tracking_hint = tracking_hint     # said after a tracking fault's stop line (the caller's remedy)
         self.stalls = 0
         self.loop: FixedRate | None = None     # exists from activation on
         self.final_goals: list[float] = []
@@ -172,7 +173,8 @@ class Firmware:
     def _fault(self, result: RunResult, e: Exception) -> None:
         result.stop_reason = f"fault: {e}"
         result.exit_code = EXIT_FAULT
-        self.log.error("safe stop: %s", e)
+        hint = f" ({self.tracking_hint})" if isinstance(e, TrackingFault) and self.tracking_hint else ""
+        self.log.error("safe stop: %s%s", e, hint)
         self.telemetry.write("event", {"kind": "fault", "message": str(e),
                                        "source": getattr(e, "source", getattr(e, "joint", ""))})
 
@@ -389,7 +391,7 @@ class Firmware:
         share = rec["contact_valid_share"]
         if rec["gamma"] is None and share is not None and share < MIN_VALID_SHARE:
             g += f" (only {100 * share:.0f} % of contact samples valid, {100 * MIN_VALID_SHARE:.0f} % needed)"
-        d = "" if rec["displacement_bl"] is None else f" displacement {rec['displacement_bl']:+.3f} BL"
+        d = "" if rec["displacement_bl"] is None else f", displacement {rec['displacement_bl']:+.3f} BL"
         self.log.info("cycle %d: gamma %s, A_v %.1f deg -> %.1f deg%s, late p99 %.2f ms, missed %d",
                       rec["cycle"], g, rec["a_v_deg"], rec["a_v_next_deg"], d,
                       rec["loop"]["lateness_ms"]["p99"], rec["loop"]["missed_periods"])

@@ -24,7 +24,7 @@ in front, so its yaw moves nothing). Leg pivots are d_l behind joint i, at
 knee and a lower link h_l2 hanging from the knee to the toe (the paper's Fig. 7C:
 dh' = h_l2 (1 - cos(asin(D_s / h_l2))) presumes a vertical lower link). The shoulder
 (leg_yaw, q) swings the upper link about the vertical: left toe forward h sin q, right
-toe forward -h sin q (NOTES.md "Sign conventions"). The cable pitches a leg up about
+toe forward -h sin q (firmware/CONVENTIONS.md, "Sign conventions"). The cable pitches a leg up about
 the pivot's long axis by p = cable_ratio x lift angle (positive lift: left leg,
 negative: right; the cable only pulls, so the other leg stays at its stop), clipped
 to leg_pitch_max; the toe then rises h_l1 sin p + h_l2 (1 - cos p) (6.2 cm at 60 deg

@@ -2,7 +2,7 @@
 
 Frame: x forward (the robot's initial heading), y left, z up; the head's front at
 x = 0. Module i (1..N) spans x in [-i s, -(i-1) s]; body joint i sits at its front
-(NOTES.md, "Sign conventions"):
+(firmware/CONVENTIONS.md, "Sign conventions"):
 
   body_yaw_i    hinge about +z at the front of module i: positive turns module i
                 counter-clockwise seen from above relative to module i-1;

@@ -4,7 +4,7 @@ The board (boards/*.toml) gives the robot's geometry, masses and servo models; t
 file gives what a board does not: material, spring, contact and servo constants.
 Sources are marked:
 
-  paper     He et al. (shared/paper), or NOTES.md
+  paper     He et al. (the paper), or firmware/CONVENTIONS.md
   datasheet ROBOTIS e-manual figures collected in shared/hardware.md
   estimate  a plausible value for the parts named, NOT measured: the simulator's
             predictions depend on it, which is why the sweep `polypod sim-study`
@@ -62,7 +62,7 @@ class PhysicsParams:
     # estimate: band torque at the stop as a fraction of the torque one stance leg
     # carries on flat ground (the module's weight share). The band's stiffness follows
     # from the board: a stance leg on flat ground rises off its stop by the board's h_l
-    # (its toe reaches h_l below the stance plane when unloaded; NOTES, Model 2). So
+    # (its toe reaches h_l below the stance plane when unloaded; CONVENTIONS.md, "Model 2"). So
     # preload 1 would be a constant-force band, 0 a band with no pre-stretch.
     tip_height_at_max_pitch_m: float = 0.07
     # paper: "pitch up to a maximum angle of 60 deg (7 cm above the ground)": sets the

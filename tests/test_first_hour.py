@@ -2,6 +2,8 @@
 run outside the checkout, with `polypod emulate` in one process standing in for the
 robot and the hardware commands run against it from others."""
 import os
+import re
+import shutil
 import signal
 import subprocess
 import sys
@@ -18,9 +20,12 @@ SHORT = ["--set", "gait.period_s=1", "--set", "loop.ramp_s=0.2", "--set", "loop.
 def installed(tmp_path_factory):
     """polypod installed from the checkout as a user's `pip install .` would (a copy, not
     a link), run from a folder that is not the checkout."""
+    # from a copy of the sources, as a fresh clone has them (no build/ left over from an earlier build)
+    source = tmp_path_factory.mktemp("clone") / "polypod"
+    shutil.copytree(ROOT, source, ignore=shutil.ignore_patterns(".*", "build", "*.egg-info", "__pycache__"))
     target = tmp_path_factory.mktemp("site")
     subprocess.run([sys.executable, "-m", "pip", "install", "-q", "--no-deps", "--no-build-isolation",
-                    "--target", str(target), str(ROOT)], check=True, capture_output=True)
+                    "--target", str(target), str(source)], check=True, capture_output=True)
     env = dict(os.environ, PYTHONPATH=str(target))
     cwd = tmp_path_factory.mktemp("elsewhere")
     where = subprocess.run([sys.executable, "-c", "import polypod; print(polypod.__file__)"], env=env, cwd=cwd,
@@ -94,3 +99,67 @@ def test_every_hardware_command_works_against_the_emulator_from_a_plain_install(
     proc.send_signal(signal.SIGINT)
     assert proc.wait(timeout=10) == 0
     assert not Path(board).exists()                       # its temporary folder is gone with it
+
+
+def test_the_conventions_document_has_every_section_the_sources_cite():
+    doc = ROOT / "firmware" / "CONVENTIONS.md"
+    sections = {line[3:].strip() for line in doc.read_text().splitlines() if line.startswith("## ")}
+    cited = {}
+    files = [ROOT / "README.md"] + [p for d in ("boards", "firmware", "hal", "sim_hal", "tools", "tests")
+                                    for p in (ROOT / d).rglob("*") if p.suffix in (".py", ".toml", ".md")
+                                    and p != Path(__file__)]
+    for path in files:
+        text = path.read_text()
+        gone = "NOTES" + ".md"      # (spelt so as not to match itself)
+        assert gone not in text, f"{path} points at {gone}, which the repository does not have"
+        for m in re.finditer(r'CONVENTIONS\.md`?(?: beside this file)?,? \(?((?:"[^"\n]+"(?:, )?)+)', text):
+            for name in re.findall(r'"([^"]+)"', m.group(1)):
+                cited.setdefault(name, path)
+    assert {"Gait", "Sign conventions", "Controller", "Model 1", "Model 2"} <= set(cited)
+    for name, path in cited.items():
+        assert any(s == name or s.startswith(name + ":") for s in sections), f"{path} cites {name!r}"
+
+
+def test_version_and_a_description_and_help_for_every_command_and_option(capsys):
+    import argparse
+
+    from polypod import __version__
+    from polypod.cli import build_parser, main
+    with pytest.raises(SystemExit) as e:
+        main(["--version"])
+    assert e.value.code == 0 and capsys.readouterr().out.strip() == f"polypod {__version__}"
+    missing = []
+
+    def walk(parser, name):
+        if not parser.description:
+            missing.append(f"{name}: no description")
+        for a in parser._actions:
+            if isinstance(a, argparse._SubParsersAction):
+                for sub, p in a.choices.items():
+                    walk(p, f"{name} {sub}")
+            elif not a.help:
+                missing.append(f"{name} {'/'.join(a.option_strings) or a.dest}: no help")
+    walk(build_parser(), "polypod")
+    assert not missing
+    assert "firmware/CONVENTIONS.md" in build_parser()._subparsers._group_actions[0].choices["gait"].description
+
+
+def test_a_simulated_run_says_what_it_walks_on_in_m_s_too_and_where_its_telemetry_went(tmp_path, capsys):
+    from polypod import boards
+    from polypod.cli import main
+    tel = tmp_path / "run.jsonl"
+    assert main(["run", "--cycles", "1", "--telemetry", str(tel)]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0] == ("run: centipede12 in the kinematic simulator on rugose:0.32 (the default; --terrain "
+                        "flat|rugose:RG|... to change), seed 0, controller feedback, 1 cycle")
+    assert ", A_v 0.0 deg -> " in lines[1] and " deg, displacement " in lines[1]
+    summary = next(line for line in lines if line.startswith("summary:"))
+    assert summary.startswith("summary: 1 cycle, mean speed ")
+    from polypod.firmware.telemetry import read_telemetry
+    blc = read_telemetry(str(tel))[2]["speed_blc_mean"]
+    b = boards.load_board("centipede12")             # 6 modules of 0.12 m over a 6 s period
+    assert b.body_length_m == pytest.approx(0.72) and b.gait.period_s == 6
+    assert f"{blc:.3f} BLC = {blc * 0.72 / 6:.4f} m/s ({blc * 0.72:.3f} m a 6 s cycle)" in summary
+    assert lines[-1] == f"telemetry: 1 cycle record and the summary written to {tel}"
+    assert main(["run", "--cycles", "1", "--terrain", "flat"]) == 0
+    assert capsys.readouterr().out.splitlines()[0].startswith("run: centipede12 in the kinematic simulator on flat, ")

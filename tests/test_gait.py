@@ -1,4 +1,4 @@
-"""Gait equations against values computed by hand (NOTES.md, "Gait")."""
+"""Gait equations against values computed by hand (firmware/CONVENTIONS.md, "Gait")."""
 import math
 
 import pytest

@@ -1,7 +1,8 @@
 """Model 2 (gamma from R_g and A_v), Model 1 (speed band from gamma) and `polypod model`.
 
-Expected values are computed here by hand from the equations in NOTES.md with
-math.erfc, with the readings documented in firmware/speed_model.py ([R1]..[R11]).
+Expected values are computed here by hand from the equations in firmware/CONVENTIONS.md
+with math.erfc, with the readings documented in firmware/contact_model.py ([R1]..[R6]) and
+lab/speed_model.py ([R7]..[R11]).
 """
 from __future__ import annotations
 
@@ -44,7 +45,7 @@ def test_vectorised_leg_angle_is_the_gait_one(board):
 
 # ---------------------------------------------------------------- Model 2
 def _gamma_without_wave_by_hand(geo, theta_leg_amp, r_g, m):
-    """Closed form at A_v = 0 (NOTES "Model 2"): h_r = h_l, h = 0; stance midpoints at D = 0.5."""
+    """Closed form at A_v = 0 (CONVENTIONS.md, "Model 2"): h_r = h_l, h = 0; stance midpoints at D = 0.5."""
     sigma = 0.15 * r_g
     # Pr(|dH| > h_l | dH <= 0) = Pr(dH < -h_l) / Pr(dH <= 0) = 0.5 erfc(h_l / (sigma sqrt 2)) / 0.5
     p1 = 0.5 * math.erfc(geo.h_l_m / (sigma * math.sqrt(2))) / 0.5

@@ -109,7 +109,7 @@ def test_board_change_changes_model(b8):
     assert derive(longer, DEFAULT).leg_length_m == pytest.approx(longer.geometry.h_l1_m + 0.06)
 
 
-# ---------------------------------------------------------------- sign conventions (NOTES.md)
+# ---------------------------------------------------------------- sign conventions (firmware/CONVENTIONS.md)
 def test_joint_sign_conventions(b8):
     sim = PhysicsSim(b8, "flat")
     m = sim.model
@@ -348,8 +348,13 @@ def test_run_stops_on_a_jammed_joint_unless_told_to_count_it(capsys):
     # cycle (seed 0): polypod run stops safely; with --stall count it walks on
     from polypod.cli import main
     assert main(["run", "--sim", "physics", "--cycles", "1", "--json"]) == 3
-    out = json.loads(capsys.readouterr().out)
+    printed = capsys.readouterr()
+    out = json.loads(printed.out)
     assert out["summary"]["stop_reason"].startswith("fault: tracking fault: body_yaw_")
+    # the run's first line says the terrain is the default; the fault's line says what walks on
+    assert printed.err.splitlines()[0].startswith("run: centipede12 in the physics simulator on rugose:0.32 (the default")
+    stop = next(line for line in printed.err.splitlines() if "safe stop: tracking fault" in line)
+    assert "--stall count walks on" in stop
     assert main(["run", "--sim", "physics", "--cycles", "1", "--json", "--stall", "count"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["summary"]["cycles"] == 1 and out["summary"]["stalls"] >= 1

@@ -27,12 +27,28 @@ def build_parser():
 
         def error(self, message):
             self.exit(EXIT_USAGE, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+    from polypod import __version__
     parser = Parser(prog="polypod", description="Firmware for centipede-like multi-legged robots.")
+    parser.add_argument("--version", action="version", version=f"polypod {__version__}",
+                        help="print the version and exit")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
     for name in COMMANDS:
         importlib.import_module(name).register(sub)
+    _describe(sub)
     return parser
+
+
+def _describe(sub) -> None:
+    """A command registered with a help line but no description shows that line in its --help."""
+    import argparse
+    for choice in sub._choices_actions:
+        parser = sub.choices[choice.dest]
+        if not parser.description:
+            parser.description = choice.help[0].upper() + choice.help[1:] + "."
+        for action in parser._actions:
+            if isinstance(action, argparse._SubParsersAction):
+                _describe(action)
 
 
 def fail(message: str) -> int:

@@ -6,7 +6,10 @@ from polypod.cli.common import add_board_options, load
 
 
 def register(sub) -> None:
-    p = sub.add_parser("budget", help="bus budget per tick and the highest loop rate")
+    p = sub.add_parser("budget", help="bus budget per tick and the highest loop rate",
+                       description="Bytes and wire time of every bus transaction of one loop tick (servo bus and "
+                                   "I2C), the worst tick against the loop period, and the highest loop rate the "
+                                   "board's buses carry. Reads no hardware.")
     add_board_options(p)
     p.set_defaults(func=budget)
 

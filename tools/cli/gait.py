@@ -1,4 +1,4 @@
-"""`polypod gait`: one cycle of joint targets as CSV, in the conventions of NOTES.md."""
+"""`polypod gait`: one cycle of joint targets as CSV, in the conventions of firmware/CONVENTIONS.md."""
 from __future__ import annotations
 
 import csv
@@ -9,7 +9,11 @@ from polypod.cli.common import add_board_options, load, number
 
 
 def register(sub) -> None:
-    p = sub.add_parser("gait", help="print one gait cycle of targets as CSV")
+    p = sub.add_parser("gait", help="print one gait cycle of targets as CSV",
+                       description="One gait cycle of joint targets and the ideal stance as CSV, one row a loop "
+                                   "tick: t_s, then per module body yaw, body pitch, both leg yaws and the lift in "
+                                   "degrees, the lift side and both legs' stance (conventions: "
+                                   "firmware/CONVENTIONS.md).")
     add_board_options(p)
     p.add_argument("--a-v-deg", type=number(0, 50), default=None,
                    help="vertical amplitude, 0..50 deg (default: the board's start A_v)")

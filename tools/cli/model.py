@@ -45,10 +45,15 @@ def _floats(lo: float, hi: float):
 
 
 def register(subparsers) -> None:
-    p = subparsers.add_parser("model", help="the paper's probabilistic models: gamma from terrain, speed from gamma")
+    p = subparsers.add_parser("model", help="the paper's probabilistic models: gamma from terrain, speed from gamma",
+                              description="The paper's probabilistic models for a board as tables: Model 2 "
+                                          "(gamma from rugosity and A_v) and Model 1 (the band of speed consistent "
+                                          "with a gamma). Readings: firmware/CONVENTIONS.md.")
     sub = p.add_subparsers(dest="model_command", metavar="WHAT")
     sub.required = True
-    g = sub.add_parser("gamma", help="Model 2: gamma, P_loss and P_e over rugosity x vertical amplitude")
+    g = sub.add_parser("gamma", help="Model 2: gamma, P_loss and P_e over rugosity x vertical amplitude",
+                       description="Model 2: gamma, the step-down and step-up losses and the contact error P_e "
+                                   "for each rugosity R_g and vertical amplitude A_v.")
     add_board_options(g)
     g.add_argument("--rg", type=_floats(0, 1), default=[0.0, 0.17, 0.32],
                    help="rugosities R_g, each 0..1 (default 0,0.17,0.32)")
@@ -57,7 +62,9 @@ def register(subparsers) -> None:
     g.add_argument("--samples", type=number(1, 10000, integer=True), default=64,
                    help="stance samples per leg, 1..10000 (default 64)")
     g.add_argument("--json", action="store_true", help="print JSON instead of a table")
-    s = sub.add_parser("speed", help="Model 1: the band of v / v_open consistent with each gamma")
+    s = sub.add_parser("speed", help="Model 1: the band of v / v_open consistent with each gamma",
+                       description="Model 1: the exact band of v / v_open consistent with each gamma, and the "
+                                   "paper's printed fit over the same band.")
     add_board_options(s)
     s.add_argument("--gamma", type=_floats(0, 1), default=[0.0, 0.2, 0.5, 0.8, 1.0],
                    help="contact ratios, each 0..1 (default 0,0.2,0.5,0.8,1)")

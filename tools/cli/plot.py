@@ -12,7 +12,10 @@ FIGURES = ("contact_map.png", "gamma_av.png")
 
 
 def register(sub) -> None:
-    p = sub.add_parser("plot", help="draw the contact map and the gamma / A_v history of a run")
+    p = sub.add_parser("plot", help="draw the contact map and the gamma / A_v history of a run",
+                       description="From a telemetry file: the contact map (sensed contact beside the ideal "
+                                   "stance, every leg over every cycle) and the gamma and A_v history, as PNG files "
+                                   "in DIR. Needs matplotlib (the plot extra).")
     p.add_argument("telemetry", help="a telemetry file written by polypod run --telemetry")
     p.add_argument("--out", required=True, metavar="DIR", help="folder for the PNG files")
     p.set_defaults(func=plot_run)

@@ -40,7 +40,8 @@ def register(sub) -> None:
     p.add_argument("--live-port", type=int, default=None, metavar="PORT",
                    help="UDP port on 127.0.0.1 the live state goes to, for `polypod live` (default 47600; 0 = off)")
     p.add_argument("--json", action="store_true", help="print one JSON object (cycles, summary) instead of lines")
-    p.add_argument("--log-level", default="info", choices=("debug", "info", "warning", "error"))
+    p.add_argument("--log-level", default="info", choices=("debug", "info", "warning", "error"),
+                   help="least severe log line printed (default info: one line a cycle)")
     p.set_defaults(func=run)
 
 
@@ -99,8 +100,11 @@ def run(args) -> int:
             "seed": None if args.hardware else args.seed, "argv": sys.argv[1:]}
     recorder, telemetry = video.start(args, hal, Telemetry(args.telemetry, _publisher(args.live_port)),
                                       math.degrees(controller.initial_rad()))
+    hint = "" if args.hardware else ("in a simulator a joint can jam on a block face: --stall count walks on, "
+                                     "as the experiments do")
     fw = Firmware(board, hal, controller, telemetry, _notifier(), log, run_info=info,
-                  stop_on_tracking=args.stall == "stop")
+                  stop_on_tracking=args.stall == "stop", tracking_hint=hint)
+    log.info("%s", first_line(args, board, controller))
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda signum, frame: fw.request_stop(signal.Signals(signum).name))
     t_start = time.time()
@@ -116,11 +120,37 @@ def run(args) -> int:
         print(json.dumps({"board": board.name, "controller": controller.name, **info,
                           "started_unix_s": t_start, "cycles": cycles, "summary": result.summary}))
     else:
-        s = result.summary
-        speed = ("n/a" + (" (hardware)" if args.hardware else "") if s["speed_blc_mean"] is None
-                 else f"{s['speed_blc_mean']:.3f} BLC")
-        gamma = "n/a" if s["gamma_mean"] is None else f"{s['gamma_mean']:.3f}"
-        stalls = f", stalls {s['stalls']}" if args.stall == "count" else ""
-        print(f"summary: {s['cycles']} cycles, mean speed {speed}, mean gamma {gamma}, "
-              f"overruns {s['overruns']}{stalls}, stop: {s['stop_reason']}")
+        print(summary_line(result.summary, board, args))
+    if args.telemetry:
+        n = result.summary["cycles"]
+        print(f"telemetry: {n} cycle record{'s' if n != 1 else ''} and the summary written to "
+              f"{os.path.abspath(args.telemetry)}",
+              file=sys.stderr if args.json else sys.stdout)
     return result.exit_code
+
+
+def first_line(args, board, controller) -> str:
+    """What this run is: board, backend, terrain (saying when it is the default), controller, length."""
+    length = "until stopped" if not args.cycles else f"{args.cycles:g} cycle{'s' if args.cycles != 1 else ''}"
+    if args.hardware:
+        where = "on the hardware (" + ", ".join(f"bus {b.name} on {b.device}" for b in board.buses) \
+                + f", I2C {board.sensors.i2c_bus})"
+    else:
+        terrain = terrain_spec(args)
+        default = " (the default; --terrain flat|rugose:RG|... to change)" if terrain == DEFAULT_TERRAIN else ""
+        where = f"in the {args.sim} simulator on {terrain}{default}, seed {args.seed}"
+    return f"run: {board.name} {where}, controller {controller.name}, {length}"
+
+
+def summary_line(s: dict, board, args) -> str:
+    cycles = f"{s['cycles']} cycle{'s' if s['cycles'] != 1 else ''}"
+    if s["speed_blc_mean"] is None:
+        speed = "n/a" + (" (hardware)" if args.hardware else "")
+    else:
+        m_s = s["speed_blc_mean"] * board.body_length_m / board.gait.period_s
+        speed = (f"{s['speed_blc_mean']:.3f} BLC = {m_s:.4f} m/s "
+                 f"({s['speed_blc_mean'] * board.body_length_m:.3f} m a {board.gait.period_s:g} s cycle)")
+    gamma = "n/a" if s["gamma_mean"] is None else f"{s['gamma_mean']:.3f}"
+    stalls = f", stalls {s['stalls']}" if args.stall == "count" else ""
+    return (f"summary: {cycles}, mean speed {speed}, mean gamma {gamma}, overruns {s['overruns']}{stalls}, "
+            f"stop: {s['stop_reason']}")

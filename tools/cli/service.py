@@ -39,7 +39,9 @@ class InstallError(ValueError):
 
 
 def register(sub) -> None:
-    p = sub.add_parser("service", help="install the systemd service on the robot")
+    p = sub.add_parser("service", help="install the systemd service on the robot",
+                       description="The systemd service that walks the robot on boot: `install` writes the unit, "
+                                   "the udev rule, the service user and a copy of the board under /etc.")
     ssub = p.add_subparsers(dest="service_command", metavar="ACTION")
     ssub.required = True
     i = ssub.add_parser("install", help="install unit, udev rule, user and environment file",

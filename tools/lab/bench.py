@@ -25,8 +25,13 @@ EXTRA_BENCHES = (  # (title, "module:function", in --quick); each function(board
 
 
 def register(sub) -> None:
-    p = sub.add_parser("bench", help="print performance figures (tick compute, simulator speed, start-up, memory)")
-    p.add_argument("--board", action="append", default=None, help="board(s) to measure (default: both shipped)")
+    p = sub.add_parser("bench", help="print performance figures (tick compute, simulator speed, start-up, memory)",
+                       description="Performance figures measured on this machine, side by side in one run: "
+                                   "firmware tick compute, the simulators' speed, start-up time, memory over a "
+                                   "simulated hour, and the hardware backend over a pty to the servo emulator. "
+                                   "Figures only, no pass or fail.")
+    p.add_argument("--board", action="append", default=None,
+                   help="a board to measure, repeatable (default: both shipped)")
     p.add_argument("--quick", action="store_true", help="a few seconds: skip the simulated-hour memory run and the model and physics benches "
                         "(the hardware bench stays)")
     p.set_defaults(func=bench)

@@ -321,7 +321,7 @@ def register(sub) -> None:
     from polypod.cli.common import number
     p = sub.add_parser("experiment", help="repeat one of the paper's experiments on a simulator",
                        description="Experiments: " + ", ".join(EXPERIMENTS))
-    p.add_argument("name", choices=sorted(EXPERIMENTS))
+    p.add_argument("name", choices=sorted(EXPERIMENTS), help="which experiment (README, Results)")
     p.add_argument("--sim", choices=("kinematic", "physics"), default=None,
                    help="simulator (default: physics when mujoco is installed)")
     p.add_argument("--trials", type=number(1, 1000, integer=True), default=None,
@@ -333,8 +333,8 @@ def register(sub) -> None:
                    help="first terrain seed, 0..2147483648; trial j uses seed + j")
     runner.add_options(p)
     p.add_argument("--terrain-file", default=None, metavar="CSV", help="run on a measured height grid instead")
-    p.add_argument("--json", action="store_true")
-    p.add_argument("--plot", default=None, metavar="PNG")
+    p.add_argument("--json", action="store_true", help="print one JSON object (conditions, trials, tables)")
+    p.add_argument("--plot", default=None, metavar="PNG", help="also draw the results into this PNG file")
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
     p.set_defaults(func=experiment)
 

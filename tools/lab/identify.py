@@ -10,7 +10,7 @@ A targets file lists observations, each an [[observation]] table:
     tolerance = 0.15            # > 0
     sense = "within"            # within (|m - value|) | at_most (m - value) | at_least (value - m)
     reference = "flat"          # gamma_change_with_rugosity only: gamma(terrain) - gamma(reference)
-    source = "NOTES result 1"   # where the observation comes from
+    source = "paper result 1"   # where the observation comes from
 
 speed_gain and gamma_gain are relative to A_v 0 on the same terrain and seeds
 (0.30 = +30 %); gamma is the contact ratio at that A_v; dgamma_dav the slope of gamma

@@ -3,7 +3,7 @@
 Model 1 gives the band of speed v / v_open consistent with a contact ratio gamma,
 from the distribution of the toes' slip angles; the default distribution comes
 from the gait's flat-ground kinematics, or from a file of measured angles.
-Equations: `../shared/paper/NOTES.md` ("Model 1"); readings [R7]..[R11] (Model 2's
+Equations: `firmware/CONVENTIONS.md` ("Model 1"); readings [R7]..[R11] (Model 2's
 [R1]..[R6] are in `polypod.firmware.contact_model`).
 
 Model 1
