@@ -9,7 +9,7 @@ load becomes MPR121-like counts, and contact states come from the one HAL functi
 generator (sim_hal/terrain.py) as boxes, re-laid under the robot as it walks (a
 square field around its centre, so there is no edge to walk off).
 
-MuJoCo is imported only here, inside functions: `pip install 'polypod[physics]'`.
+MuJoCo is imported only here, inside functions (the `physics` extra).
 """
 from __future__ import annotations
 
@@ -24,14 +24,12 @@ from polypod.sim.mjcf import block_window, build_mjcf, derive
 from polypod.sim.physics_params import DEFAULT, PhysicsParams
 from polypod.sim.terrain import Terrain, make_terrain
 
-INSTALL_HINT = "the physics simulator needs MuJoCo: pip install 'polypod[physics]'"
-
-
 def _mujoco():
     try:
         import mujoco
     except ImportError:
-        raise HalConfigError(INSTALL_HINT) from None
+        from polypod import install_hint
+        raise HalConfigError(f"the physics simulator needs MuJoCo: {install_hint('physics')}") from None
     except RuntimeError as e:     # MuJoCo checks MUJOCO_GL when it is imported
         raise HalConfigError(f"MuJoCo did not load ({e}): unset MUJOCO_GL or set it to egl, osmesa or glfw") from None
     return mujoco

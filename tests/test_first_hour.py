@@ -163,3 +163,15 @@ def test_a_simulated_run_says_what_it_walks_on_in_m_s_too_and_where_its_telemetr
     assert lines[-1] == f"telemetry: 1 cycle record and the summary written to {tel}"
     assert main(["run", "--cycles", "1", "--terrain", "flat"]) == 0
     assert capsys.readouterr().out.splitlines()[0].startswith("run: centipede12 in the kinematic simulator on flat, ")
+
+
+def test_a_missing_extra_is_named_with_the_command_that_installs_it_from_the_checkout(tmp_path, monkeypatch, capsys):
+    from polypod.cli import main
+    tel = tmp_path / "run.jsonl"
+    assert main(["run", "--cycles", "1", "--terrain", "flat", "--telemetry", str(tel)]) == 0
+    capsys.readouterr()
+    monkeypatch.setitem(sys.modules, "matplotlib", None)          # as if the plot extra were not installed
+    assert main(["plot", str(tel), "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip()
+    # this test's polypod is installed from the checkout (editable or not): the hint installs from there
+    assert err.endswith(f"plotting needs matplotlib: {sys.executable} -m pip install '{ROOT}[plot]'"), err

@@ -25,7 +25,8 @@ def _matplotlib():
     try:
         import matplotlib
     except ModuleNotFoundError:
-        raise ValueError("plotting needs matplotlib: pip install 'polypod[plot]'") from None
+        from polypod import install_hint
+        raise ValueError(f"plotting needs matplotlib: {install_hint('plot')}") from None
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     return plt

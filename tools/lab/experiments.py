@@ -280,7 +280,8 @@ def plot(rows: list[dict], name: str, path: str) -> None:
     try:
         import matplotlib
     except ModuleNotFoundError:
-        raise ValueError("--plot needs matplotlib: pip install 'polypod[plot]'") from None
+        from polypod import install_hint
+        raise ValueError(f"--plot needs matplotlib: {install_hint('plot')}") from None
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     swept = next((k for k in SWEPT_KEYS if any(r.get(k) is not None for r in rows) and

@@ -169,7 +169,8 @@ def handler(args) -> int:
     try:
         import mujoco  # noqa: F401
     except ImportError:
-        print("sim-study needs MuJoCo: pip install 'polypod[physics]'", file=sys.stderr)
+        from polypod import install_hint
+        print(f"polypod: error: sim-study needs MuJoCo: {install_hint('physics')}", file=sys.stderr)
         return 2
     a_vs = tuple(float(x) for x in args.a_v.split(",")) if args.a_v else A_V_DEG
     if args.cases:
