@@ -160,7 +160,7 @@ def test_a_simulated_run_says_what_it_walks_on_in_m_s_too_and_where_its_telemetr
     b = boards.load_board("centipede12")             # 6 modules of 0.12 m over a 6 s period
     assert b.body_length_m == pytest.approx(0.72) and b.gait.period_s == 6
     assert f"{blc:.3f} BLC = {blc * 0.72 / 6:.4f} m/s ({blc * 0.72:.3f} m a 6 s cycle)" in summary
-    assert lines[-1] == f"telemetry: 1 cycle record and the summary written to {tel}"
+    assert lines[-2] == f"telemetry: 1 cycle record and the summary written to {tel}"   # the summary last
     assert main(["run", "--cycles", "1", "--terrain", "flat"]) == 0
     assert capsys.readouterr().out.splitlines()[0].startswith("run: centipede12 in the kinematic simulator on flat, ")
 

@@ -114,6 +114,11 @@ def run(args) -> int:
         written = recorder.close() if recorder is not None else []   # a video ends where the run did
     for path in written:
         log.info("wrote %s", path)
+    if args.telemetry:
+        n = result.summary["cycles"]
+        print(f"telemetry: {n} cycle record{'s' if n != 1 else ''} and the summary written to "
+              f"{os.path.abspath(args.telemetry)}",
+              file=sys.stderr if args.json else sys.stdout)
     if args.json:
         cycles = [{k: c[k] for k in ("cycle", "gamma", "a_v_deg", "a_v_next_deg", "displacement_bl", "per_leg",
                                      "faulty_legs")} for c in result.cycles]
@@ -121,11 +126,6 @@ def run(args) -> int:
                           "started_unix_s": t_start, "cycles": cycles, "summary": result.summary}))
     else:
         print(summary_line(result.summary, board, args))
-    if args.telemetry:
-        n = result.summary["cycles"]
-        print(f"telemetry: {n} cycle record{'s' if n != 1 else ''} and the summary written to "
-              f"{os.path.abspath(args.telemetry)}",
-              file=sys.stderr if args.json else sys.stdout)
     return result.exit_code
 
 
