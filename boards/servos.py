@@ -103,3 +103,74 @@ def product(model_number: int | None) -> str:
     """'AX-12A (model 12)' for a known model number, else 'model N'."""
     name = MODEL_BY_NUMBER.get(model_number or -1)
     return f"{MODELS[name].product} (model {model_number})" if name else f"model {model_number}"
+
+
+# ------------------------------------------------------------------ control tables by name (e-manual)
+@dataclass(frozen=True)
+class Item:
+    """One control-table item, as `polypod servo read|write` names it (the e-manual's
+    name in snake case). `lo`..`hi` is what the servo accepts (None: read-only)."""
+    name: str
+    addr: int
+    size: int
+    eeprom: bool           # EEPROM: kept at power-off; a 2.0 servo takes writes only with torque off
+    lo: int | None = None
+    hi: int | None = None
+    signed: bool = False
+    unit: str = ""         # what one count is
+
+    @property
+    def writable(self) -> bool:
+        return self.lo is not None
+
+
+def _items(*rows) -> dict[str, Item]:
+    return {r[0]: Item(*r) for r in rows}
+
+
+AX_ITEMS = _items(
+    ("model_number", 0, 2, True), ("firmware_version", 2, 1, True), ("id", 3, 1, True, 0, 253),
+    ("baud_rate", 4, 1, True, 0, 254), ("return_delay_time", 5, 1, True, 0, 254, False, "2 us"),
+    ("cw_angle_limit", 6, 2, True, 0, 1023, False, "0.29 deg"), ("ccw_angle_limit", 8, 2, True, 0, 1023, False, "0.29 deg"),
+    ("temperature_limit", 11, 1, True, 0, 99, False, "deg C"), ("min_voltage_limit", 12, 1, True, 50, 250, False, "0.1 V"),
+    ("max_voltage_limit", 13, 1, True, 50, 250, False, "0.1 V"), ("max_torque", 14, 2, True, 0, 1023, False, "0.1 %"),
+    ("status_return_level", 16, 1, True, 0, 2), ("alarm_led", 17, 1, True, 0, 127), ("shutdown", 18, 1, True, 0, 127),
+    ("torque_enable", 24, 1, False, 0, 1), ("led", 25, 1, False, 0, 1),
+    ("cw_compliance_margin", 26, 1, False, 0, 255), ("ccw_compliance_margin", 27, 1, False, 0, 255),
+    ("cw_compliance_slope", 28, 1, False, 0, 254), ("ccw_compliance_slope", 29, 1, False, 0, 254),
+    ("goal_position", 30, 2, False, 0, 1023, False, "0.29 deg"),
+    ("moving_speed", 32, 2, False, 0, 1023, False, "0.111 rpm"), ("torque_limit", 34, 2, False, 0, 1023, False, "0.1 %"),
+    ("present_position", 36, 2, False, None, None, False, "0.29 deg"), ("present_speed", 38, 2, False),
+    ("present_load", 40, 2, False), ("present_voltage", 42, 1, False, None, None, False, "0.1 V"),
+    ("present_temperature", 43, 1, False, None, None, False, "deg C"), ("registered", 44, 1, False),
+    ("moving", 46, 1, False), ("lock", 47, 1, False, 0, 1), ("punch", 48, 2, False, 0, 1023),
+)
+XL_ITEMS = _items(
+    ("model_number", 0, 2, True), ("model_information", 2, 4, True), ("firmware_version", 6, 1, True),
+    ("id", 7, 1, True, 0, 252), ("baud_rate", 8, 1, True, 0, 7), ("return_delay_time", 9, 1, True, 0, 254, False, "2 us"),
+    ("drive_mode", 10, 1, True, 0, 5), ("operating_mode", 11, 1, True, 0, 16), ("secondary_id", 12, 1, True, 0, 255),
+    ("protocol_type", 13, 1, True, 1, 2), ("homing_offset", 20, 4, True, -1044479, 1044479, True, "0.088 deg"),
+    ("moving_threshold", 24, 4, True, 0, 1023, False, "0.229 rpm"), ("temperature_limit", 31, 1, True, 0, 100, False, "deg C"),
+    ("max_voltage_limit", 32, 2, True, 60, 140, False, "0.1 V"), ("min_voltage_limit", 34, 2, True, 60, 140, False, "0.1 V"),
+    ("pwm_limit", 36, 2, True, 0, 885), ("velocity_limit", 44, 4, True, 0, 1023, False, "0.229 rpm"),
+    ("max_position_limit", 48, 4, True, 0, 4095, False, "0.088 deg"),
+    ("min_position_limit", 52, 4, True, 0, 4095, False, "0.088 deg"), ("shutdown", 63, 1, True, 0, 255),
+    ("torque_enable", 64, 1, False, 0, 1), ("led", 65, 1, False, 0, 1), ("status_return_level", 68, 1, False, 0, 2),
+    ("registered_instruction", 69, 1, False), ("hardware_error_status", 70, 1, False),
+    ("velocity_i_gain", 76, 2, False, 0, 16383), ("velocity_p_gain", 78, 2, False, 0, 16383),
+    ("position_d_gain", 80, 2, False, 0, 16383), ("position_i_gain", 82, 2, False, 0, 16383),
+    ("position_p_gain", 84, 2, False, 0, 16383), ("goal_pwm", 100, 2, False, -885, 885, True),
+    ("goal_velocity", 104, 4, False, -1023, 1023, True, "0.229 rpm"),
+    ("profile_acceleration", 108, 4, False, 0, 32767, False, "214.577 rev/min2"),
+    ("profile_velocity", 112, 4, False, 0, 32767, False, "0.229 rpm"),
+    ("goal_position", 116, 4, False, 0, 4095, False, "0.088 deg"), ("realtime_tick", 120, 2, False),
+    ("moving", 122, 1, False), ("moving_status", 123, 1, False), ("present_pwm", 124, 2, False, None, None, True),
+    ("present_load", 126, 2, False, None, None, True, "0.1 %"),
+    ("present_velocity", 128, 4, False, None, None, True, "0.229 rpm"),
+    ("present_position", 132, 4, False, None, None, True, "0.088 deg"),
+    ("present_input_voltage", 144, 2, False, None, None, False, "0.1 V"),
+    ("present_temperature", 146, 1, False, None, None, False, "deg C"),
+)
+CONTROL_TABLES: dict[str, dict[str, Item]] = {"ax12a": AX_ITEMS, "xl430": XL_ITEMS, "2xl430": XL_ITEMS}
+# One count of the speed limit `polypod servo move` writes (AX: moving speed, XL: profile velocity)
+SPEED_UNIT_DEG_S = {"ax12a": 0.111 * 6, "xl430": 0.229 * 6, "2xl430": 0.229 * 6}
