@@ -204,6 +204,21 @@ class DxlPort:
         bad = AX_BAD_WRITE if protocol == 1 else XL_ERRNUM_MASK
         return error is not None and not error & bad
 
+    def reboot(self, dxl_id: int) -> bool:
+        """Protocol 2.0 reboot (clears a hardware error); True when the servo acknowledged it."""
+        result, error = self.ph[2].reboot(self.port, dxl_id)
+        self.last_result, self.last_error = result, error
+        return result == 0 and not error & XL_ERRNUM_MASK
+
+    def factory_reset(self, dxl_id: int, protocol: int, option: int = 0xFF) -> bool:
+        """The servo's factory reset. Protocol 2.0 `option`: 0xFF everything, 0x01 all but
+        the ID, 0x02 all but the ID and baud; Protocol 1.0 always resets everything."""
+        ph = self.ph[protocol]
+        result, error = ph.factoryReset(self.port, dxl_id) if protocol == 1 else ph.factoryReset(self.port, dxl_id, option)
+        self.last_result, self.last_error = result, error
+        bad = AX_BAD_WRITE if protocol == 1 else XL_ERRNUM_MASK
+        return result == 0 and not error & bad
+
     def sync_write(self, protocol: int, addr: int, size: int, params: list[int]) -> bool:
         """One broadcast sync write of `params` ([id, data...] per servo); no reply."""
         self.port.tx_only = True

@@ -385,6 +385,27 @@ class Servo:
             for s in siblings:
                 s.table[XL.PROTOCOL] = self.table[XL.PROTOCOL]
 
+    def factory_reset(self, keep_id: bool, keep_baud: bool) -> None:
+        """The RESET instruction: the factory table (ID 1 and the factory baud unless kept),
+        torque off, holding where it is."""
+        dxl_id, baud_code = self.id, self.table[self.t.BAUD]
+        self._advance()
+        self.table[:] = bytes(self.t.SIZE)
+        for addr, v in self.t.RESET.items():
+            self.table[addr] = v
+        self.table[0], self.table[1] = self.model_number & 0xFF, self.model_number >> 8
+        if keep_id:
+            self.table[self.t.ID] = dxl_id
+        code = baud_code if keep_baud else self.t.RESET[self.t.BAUD]
+        for s in getattr(self._case, "members", (self,)):
+            s.table[s.t.BAUD] = code
+        self._case.baud = (AX_BAUD if self.model == "ax12a" else XL_BAUD)[code]
+        if self.model != "ax12a":
+            self._case.protocol = 2
+        self._hw_error = 0
+        self._set(self.t.GOAL, self.psize, int(round(self._pos)))
+        self._store_present()
+
     def reboot(self) -> None:
         self.table[XL.HW_ERROR] = 0
         self._hw_error = 0
@@ -730,6 +751,11 @@ class DynamixelEmulator:
         elif inst == REBOOT and proto == 2:
             self._reply(s, proto, 0, b"", WRITE)
             s.reboot()
+        elif inst == RESET:
+            # 1.0: everything; 2.0 option 0xFF everything, 0x01 all but the ID, 0x02 all but ID and baud
+            option = params[0] if proto == 2 and params else 0xFF
+            self._reply(s, proto, base, b"", WRITE)
+            s.factory_reset(keep_id=option in (0x01, 0x02), keep_baud=option == 0x02)
         else:
             err = E1_INSTRUCTION if proto == 1 else E2_INSTRUCTION
             self._reply(s, proto, base | err, b"", WRITE)
