@@ -116,6 +116,8 @@ def write_calibration(board, offsets_deg: dict | None = None, thresholds_counts:
 
     `step` names the meta key that gets the time (e.g. "zeroed"). A file the loader
     would refuse is never written: it would stop the robot."""
+    from polypod.boards.loader import check_writable
+    check_writable(board)
     offsets, th, meta = read_calibration(board)
     offsets.update(offsets_deg or {})
     th.update(thresholds_counts or {})

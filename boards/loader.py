@@ -56,10 +56,40 @@ def load_board(name_or_path: str, overrides: Iterable[str] = (), calibration: st
     if calibration and not cal_path.is_file():
         raise BoardError(f"{cal_path}: calibration file not found; check the path or omit it")
     cal_raw, cal_bytes = parse_calibration(cal_path)
-    board = build_board(raw, str(path), cal_raw, str(cal_path) if cal_bytes else "")
+    try:
+        board = build_board(raw, str(path), cal_raw, str(cal_path) if cal_bytes else "")
+    except BoardError as e:
+        raise _blame_override(e, str(path), overrides) from None
     over_hash = hashlib.sha256(("\n".join(overrides)).encode()).hexdigest() if overrides else ""
     return replace(board, board_sha256=hashlib.sha256(text + over_hash.encode()).hexdigest()[:16],
                     calibration_sha256=hashlib.sha256(cal_bytes).hexdigest()[:16] if cal_bytes else "")
+
+
+def _blame_override(e: BoardError, path: str, overrides: Iterable[str]) -> BoardError:
+    """A value refused because of a `--set` says `--set`, not the file it did not come from."""
+    text = str(e)
+    if not text.startswith(path + ": "):
+        return e
+    rest = text[len(path) + 2:]
+    key = rest.split(":", 1)[0]
+    for item in overrides:
+        k = item.split("=", 1)[0].strip()
+        if key == k or key.startswith(k + ".") or k.startswith(key + "."):
+            return BoardError(f"--set {item}: {rest}")
+    return e
+
+
+def is_shipped(board) -> bool:
+    """A board loaded by name from the installed package (read-only: copy it to own it)."""
+    return bool(board.path) and Path(board.path).resolve().parent == BOARDS_DIR
+
+
+def check_writable(board) -> None:
+    """Refuse, with the fix, to write a calibration beside a shipped board."""
+    if is_shipped(board):
+        raise BoardError(f"{board.name} is a board shipped inside the installed package, which is read-only: make "
+                         f"it yours first with polypod board copy {board.name} PATH (or sudo polypod service "
+                         f"install --board {board.name}, which copies it to /etc/polypod), then give --board PATH")
 
 
 def apply_override(raw: dict, item: str, path: str) -> None:

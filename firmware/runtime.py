@@ -20,6 +20,7 @@ from collections import deque
 from dataclasses import dataclass, field
 
 from polypod import __version__
+from polypod.boards import is_shipped
 from polypod.firmware.contact import MIN_VALID_SHARE, ContactRatio
 from polypod.firmware.controllers import AmplitudeController, make_controller
 from polypod.firmware.gait import AmplitudeBlend, Gait
@@ -343,7 +344,9 @@ class Firmware:
 
     def _header(self) -> dict:
         b = self.board
-        return {"schema": 1, "polypod": __version__, "board": b.name, "board_path": b.path,
+        # a shipped board is its name and hash; its path would only say where the package is installed
+        return {"schema": 1, "polypod": __version__, "board": b.name,
+                "board_path": None if is_shipped(b) else b.path,
                 "board_sha256": b.board_sha256, "calibration_sha256": b.calibration_sha256 or None,
                 "controller": self.controller.name, "rate_hz": b.loop.rate_hz, "period_s": b.gait.period_s,
                 "legs": list(b.leg_names), "joints": list(b.joint_names),

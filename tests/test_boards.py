@@ -60,9 +60,9 @@ def one_line_error(path_or_name, overrides=(), calibration=None):
     (["legs.L7.electrode=11"], "legs.L7", "unknown leg"),
     (["robot.modules=true"], "robot.modules", "wrong type"),
 ])
-def test_bad_override_names_file_key_and_fix(override, key, hint):
+def test_bad_override_names_set_key_and_fix(override, key, hint):
     msg = one_line_error("centipede12", override)
-    assert msg.startswith(str(boards.BOARDS_DIR / "centipede12.toml"))
+    assert msg.startswith(f"--set {override[0]}: ")       # the value came from --set, not from the file
     assert f": {key}:" in msg
     assert hint in msg
 

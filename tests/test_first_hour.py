@@ -175,3 +175,48 @@ def test_a_missing_extra_is_named_with_the_command_that_installs_it_from_the_che
     err = capsys.readouterr().err.strip()
     # this test's polypod is installed from the checkout (editable or not): the hint installs from there
     assert err.endswith(f"plotting needs matplotlib: {sys.executable} -m pip install '{ROOT}[plot]'"), err
+
+
+def _tree(folder: Path) -> dict:
+    return {p.relative_to(folder): p.read_bytes() for p in sorted(folder.rglob("*")) if p.is_file()
+            and "__pycache__" not in p.parts}
+
+
+@pytest.mark.slow
+def test_a_shipped_board_is_read_only_from_a_plain_install(installed, tmp_path):
+    env, cwd, target = installed
+    before = _tree(target / "polypod")
+    zero = polypod(installed, "calibrate", "zero", "--board", "centipede12", "--yes")
+    assert zero.returncode == 2
+    assert zero.stderr.count("\n") == 1 and "polypod board copy centipede12 PATH" in zero.stderr
+    doctor = polypod(installed, "doctor", "--board", "centipede12")
+    assert "polypod board copy centipede12" in doctor.stdout and "site-packages" not in doctor.stdout
+    assert _tree(target / "polypod") == before                # nothing written into the installed package
+    mine = tmp_path / "mine.toml"
+    copy = polypod(installed, "board", "copy", "centipede12", str(mine))
+    assert copy.returncode == 0 and mine.read_bytes() == (target / "polypod/boards/centipede12.toml").read_bytes()
+    again = polypod(installed, "board", "copy", "centipede12", str(mine))
+    assert again.returncode == 2 and "--force" in again.stderr
+
+
+def test_set_errors_name_set_and_telemetry_names_a_shipped_board_by_name_and_hash(tmp_path, capsys):
+    from polypod import boards
+    from polypod.cli import main
+    from polypod.firmware.telemetry import read_telemetry
+    assert main(["run", "--set", "gait.period_s=-1"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("polypod: error: --set gait.period_s=-1: gait.period_s: -1 is not allowed"), err
+    assert "centipede12.toml" not in err
+    assert main(["run", "--set", "nosuch.key=1"]) == 2
+    assert capsys.readouterr().err.startswith("polypod: error: --set nosuch.key=1: nosuch: unknown section")
+    tel = tmp_path / "run.jsonl"
+    assert main(["run", "--cycles", "1", "--terrain", "flat", "--telemetry", str(tel)]) == 0
+    header = read_telemetry(str(tel))[0]
+    shipped = boards.load_board("centipede12")
+    assert header["board"] == "centipede12" and header["board_path"] is None
+    assert header["board_sha256"] == shipped.board_sha256 and len(header["board_sha256"]) == 16
+    mine = tmp_path / "mine.toml"
+    assert main(["board", "copy", "centipede12", str(mine)]) == 0
+    assert main(["run", "--board", str(mine), "--cycles", "1", "--terrain", "flat", "--telemetry", str(tel)]) == 0
+    header = read_telemetry(str(tel))[0]
+    assert header["board_path"] == str(mine) and header["board_sha256"] == shipped.board_sha256   # same content

@@ -323,7 +323,7 @@ def test_factory_builds_physics_backend(b8):
 
 def test_without_mujoco_one_line_says_how_to_install(b8, monkeypatch):
     monkeypatch.setitem(sys.modules, "mujoco", None)
-    with pytest.raises(HalConfigError, match=r"pip install 'polypod\[physics\]'"):
+    with pytest.raises(HalConfigError, match=r"MuJoCo: .* -m pip install '.*\[physics\]'"):
         PhysicsSim(b8, "flat")
 
 

@@ -288,8 +288,10 @@ def setup_cmd(args) -> int:
 # ---------------------------------------------------------------- zero
 def zero_cmd(args) -> int:
     from polypod.boards.servos import MODELS
+    from polypod.boards import check_writable
     from polypod.hal.dynamixel_table import decode_status, ticks_to_joint
     board = load(args)
+    check_writable(board)            # before the robot is posed: the result could not be written
     ports = _open_board_ports(board)
     try:
         missing = [j for j in board.joints
@@ -381,8 +383,10 @@ def _sample(contacts, n: int) -> list[list[int]]:
 
 def contacts_cmd(args) -> int:
     from polypod.hal.interfaces import MonotonicClock
+    from polypod.boards import check_writable
     from polypod.hal.mpr121 import Mpr121Contacts
     board = load(args)
+    check_writable(board)
     if args.yes:
         raise CalibrationError("contacts needs the robot lifted, then standing: run it without --yes "
                                "(the two answers come from stdin)")

@@ -227,6 +227,11 @@ def i2c_findings(board) -> list[Finding]:
 def calibration_findings(board, board_arg: str) -> list[Finding]:
     from polypod import boards
     expected = boards.calibration_path_for(Path(board.path))
+    if not board.calibration_path and boards.is_shipped(board):
+        return [fail(f"no calibration file: {board.name} is the shipped board, read-only inside the package",
+                     f"polypod board copy {board.name} ~/{board.name}.toml, then polypod calibrate zero and "
+                     f"contacts --board ~/{board.name}.toml (on the robot: sudo polypod service install --board "
+                     f"{board.name} copies it to /etc/polypod)")]
     if not board.calibration_path:
         return [fail(f"no calibration file ({expected})", f"polypod calibrate zero --board {board_arg}, "
                                                             f"then polypod calibrate contacts --board {board_arg}")]

@@ -1,0 +1,54 @@
+"""`polypod board`: the shipped boards, and copies of them that the user owns.
+
+A shipped board given by name lives inside the installed package and is read-only
+(commands that write a calibration refuse it); `copy` makes a file of your own to
+edit and calibrate.
+"""
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+
+def register(sub) -> None:
+    p = sub.add_parser("board", help="list the shipped boards, or copy one to a file of your own",
+                       description="The boards shipped with polypod are read-only inside the installed package: "
+                                   "copy one to a path of your own to edit it and calibrate the robot "
+                                   "(calibrate writes its calibration file beside it).")
+    actions = p.add_subparsers(dest="board_command", metavar="ACTION")
+    actions.required = True
+    a = actions.add_parser("list", help="the shipped boards")
+    a.set_defaults(func=list_cmd)
+    a = actions.add_parser("copy", help="copy a shipped board to a file of your own")
+    a.add_argument("name", help="a shipped board's name")
+    a.add_argument("path", help="where the copy goes: a .toml file, or a folder (NAME.toml in it)")
+    a.add_argument("--force", action="store_true", help="replace a file that is there")
+    a.set_defaults(func=copy_cmd)
+
+
+def list_cmd(args) -> int:
+    from polypod import boards
+    for name in boards.board_names():
+        b = boards.load_board(name)
+        print(f"{name:<14} {b.modules} modules, {len(b.legs)} legs: {b.description}")
+    return 0
+
+
+def copy_cmd(args) -> int:
+    from polypod import boards
+    if args.name not in boards.board_names():
+        raise ValueError(f"no shipped board {args.name!r}; shipped: {', '.join(boards.board_names())}")
+    src = boards.BOARDS_DIR / f"{args.name}.toml"
+    dst = Path(args.path)
+    if dst.is_dir():
+        dst = dst / src.name
+    if dst.suffix != ".toml":
+        raise ValueError(f"{args.path}: a board file ends in .toml (or give a folder)")
+    if dst.exists() and not args.force:
+        raise ValueError(f"{dst} exists: it may hold your edits; --force replaces it")
+    if not dst.parent.is_dir():
+        raise ValueError(f"{dst.parent}: no such folder")
+    shutil.copyfile(src, dst)
+    print(f"{args.name} copied to {dst}: edit it there, then polypod calibrate zero --board {dst} "
+          "(the calibration file goes beside it)")
+    return 0
