@@ -85,6 +85,10 @@ def test_every_hardware_command_works_against_the_emulator_from_a_plain_install(
     rows = [line.split() for line in scan.stdout.splitlines()[1:]]
     assert [int(r[0]) for r in rows] == sorted(10 * m + k for m in range(1, 7) for k in range(1, 5))
 
+    info = polypod(installed, "servo", "info", "--port", port, "--id", "13")
+    assert info.returncode == 0, info.stderr
+    assert info.stdout.splitlines()[0].split(None, 1) == ["model", "AX-12A (model 12), firmware 24"]
+
     walk = polypod(installed, "run", "--hardware", "--board", board, "--cycles", "1", *SHORT)
     assert walk.returncode == 0, walk.stderr
     cycle = next(line for line in walk.stdout.splitlines() if line.startswith("cycle 1:"))
@@ -220,3 +224,20 @@ def test_set_errors_name_set_and_telemetry_names_a_shipped_board_by_name_and_has
     assert main(["run", "--board", str(mine), "--cycles", "1", "--terrain", "flat", "--telemetry", str(tel)]) == 0
     header = read_telemetry(str(tel))[0]
     assert header["board_path"] == str(mine) and header["board_sha256"] == shipped.board_sha256   # same content
+
+
+def test_with_no_devices_doctor_names_the_checks_it_skipped_and_check_says_the_cause_once(tmp_path, capsys):
+    from polypod.cli import main
+    from polypod.emulators import board_file
+    missing = tmp_path / "ttyUSB9"
+    path = board_file(tmp_path, str(missing), edit=lambda t: t.replace("i2c_bus = 1", f'i2c_bus = "{tmp_path}/i2c-9"'))
+    assert main(["doctor", "--board", str(path)]) == 1
+    out = capsys.readouterr().out.splitlines()
+    assert f"skip  the 24 servos of bus dxl (answer, model, errors, voltage): not checked, {missing} cannot be " \
+           "opened" in out
+    assert f"skip  the 1 MPR121 chip (answer, identity): not checked, no I2C bus {tmp_path}/i2c-9" in out
+    assert out[-1] == "doctor: 3 problems, 2 checks skipped"      # device, bus, calibration file
+    assert main(["calibrate", "check", "--once", "--board", str(path)]) == 1
+    out = capsys.readouterr().out
+    assert out.count(str(missing)) == 1 and "bus dxl not open, its 24 servos not read" in out
+    assert "body_yaw_1" not in out                                  # no row per servo of a closed bus

@@ -429,19 +429,25 @@ def contacts_cmd(args) -> int:
 
 
 # ---------------------------------------------------------------- check
-def frame(board, ports: dict, contacts) -> tuple[str, int]:
-    """One view of the robot: (text, number of problems). Reads only; writes nothing."""
+def frame(board, ports: dict, contacts, closed: dict | None = None) -> tuple[str, int]:
+    """One view of the robot: (text, number of problems). Reads only; writes nothing.
+    `closed`: {bus name: why it did not open}, said once for all its servos."""
     from polypod.boards.servos import MODELS, XL_HARDWARE_ERROR
     from polypod.hal.dynamixel_table import XL_ALERT, decode_status, error_names, health_span, ticks_to_joint
     from polypod.hal.interfaces import CONTACT
     lines = [f"{board.name}   {datetime.now().strftime('%H:%M:%S')}",
              f"{'joint':<14} {'ID':>3} {'deg':>7} {'volt':>5} {'temp':>5}  status"]
     problems = 0
+    for name, why in (closed or {}).items():
+        n = sum(j.bus == name for j in board.joints)
+        lines.append(f"bus {name} not open, its {n} servos not read: {why}")
+        problems += 1
     for j in board.joints:
         m, port = MODELS[j.model], ports.get(j.bus)
         if port is None:
-            lines.append(f"{j.name:<14} {j.id:>3} {'':>7} {'':>5} {'':>5}  bus not open")
-            problems += 1
+            if j.bus not in (closed or {}):
+                lines.append(f"{j.name:<14} {j.id:>3} {'':>7} {'':>5} {'':>5}  bus not open")
+                problems += 1
             continue
         addr, size = health_span(m)
         for _ in range(3):  # a lost reply is not a servo fault: ask again before saying so
@@ -482,12 +488,12 @@ def check_cmd(args) -> int:
     from polypod.hal.interfaces import HalError, MonotonicClock
     from polypod.hal.mpr121 import Mpr121Contacts
     board = load(args)
-    ports = {}
+    ports, closed = {}, {}
     for bus in board.buses:
         try:
             ports.update(_open_board_ports(replace(board, buses=(bus,))))
         except HalError as e:
-            print(f"bus {bus.name}: {e}", file=sys.stderr)
+            closed[bus.name] = str(e)
     contacts = Mpr121Contacts(board, MonotonicClock(), emit=lambda *a, **k: None)
     try:
         contacts.configure()
@@ -495,7 +501,7 @@ def check_cmd(args) -> int:
         contacts = str(e)
     try:
         while True:
-            text, problems = frame(board, ports, contacts)
+            text, problems = frame(board, ports, contacts, closed)
             if args.once:
                 print(text)
                 return 1 if problems else 0

@@ -35,6 +35,11 @@ def fail(what: str, fix: str = "") -> Finding:
     return Finding("FAIL", what, fix)
 
 
+def skipped(what: str, why: str) -> Finding:
+    """A check that could not run: said, so that silence never reads as a pass."""
+    return Finding("skip", f"{what}: not checked, {why}")
+
+
 def warn(what: str, fix: str = "") -> Finding:
     return Finding("warn", what, fix)
 
@@ -167,7 +172,10 @@ def bus_findings(board, board_arg: str, sysfs_root: str) -> list[Finding]:
             continue
         here = device_findings(bus.device, f"buses.{bus.name}.device")
         out += here
+        n = sum(j.bus == bus.name for j in board.joints)
+        servos = f"the {n} servos of bus {bus.name} (answer, model, errors, voltage)"
         if here[0].level == "FAIL":
+            out.append(skipped(servos, f"{bus.device} cannot be opened"))
             continue
         out += latency_findings(bus.device, bus.latency_ms, sysfs_root)
         try:
@@ -175,6 +183,7 @@ def bus_findings(board, board_arg: str, sysfs_root: str) -> list[Finding]:
         except HalConfigError as e:
             busy = "busy" in str(e)
             out.append(fail(str(e), "sudo systemctl stop polypod (the service holds the port)" if busy else ""))
+            out.append(skipped(servos, f"{bus.device} did not open"))
             continue
         try:
             out += servo_findings(board, bus, port, board_arg)
@@ -189,17 +198,21 @@ def i2c_findings(board) -> list[Finding]:
     from polypod.hal.mpr121 import (AFE_CONFIG2_RESET, REG_AFE_CONFIG2, REG_SOFT_RESET, SOFT_RESET_KEY, bus_path,
                             open_bus)
     path = bus_path(board.sensors.i2c_bus)
+    n = len(board.sensors.chips)
+    chips = f"the {n} MPR121 chip{'s' if n != 1 else ''} (answer, identity)"
     if not os.path.exists(path):
         return [fail(f"I2C bus {path} not found",
                      "enable I2C (Raspberry Pi: sudo raspi-config nonint do_i2c 0, or dtparam=i2c_arm=on in "
-                     "config.txt, then reboot) or set sensors.i2c_bus in the board")]
+                     "config.txt, then reboot) or set sensors.i2c_bus in the board"),
+                skipped(chips, f"no I2C bus {path}")]
     if not os.access(path, os.R_OK | os.W_OK):
         return [fail(f"I2C bus {path}: you may not read and write it",
-                     "add yourself to the i2c group: sudo usermod -aG i2c $USER, then log in again")]
+                     "add yourself to the i2c group: sudo usermod -aG i2c $USER, then log in again"),
+                skipped(chips, f"{path} cannot be opened")]
     try:
         bus = open_bus(board.sensors.i2c_bus)
     except HalConfigError as e:
-        return [fail(str(e))]
+        return [fail(str(e)), skipped(chips, f"{path} did not open")]
     out = [ok(f"I2C bus {path} opens")]
     try:
         for chip in board.sensors.chips:
@@ -280,7 +293,9 @@ def doctor(args) -> int:
         if f.fix:
             print(f"      fix: {f.fix}")
     problems = sum(f.level == "FAIL" for f in findings)
-    print(f"doctor: {problems} problem{'s' if problems != 1 else ''}" if problems else "doctor: ready to walk")
+    skips = sum(f.level == "skip" for f in findings)
+    not_run = f", {skips} check{'s' if skips != 1 else ''} skipped" if skips else ""
+    print(f"doctor: {problems} problem{'s' if problems != 1 else ''}{not_run}" if problems else "doctor: ready to walk")
     return 1 if problems else 0
 
 
