@@ -241,3 +241,11 @@ def test_with_no_devices_doctor_names_the_checks_it_skipped_and_check_says_the_c
     out = capsys.readouterr().out
     assert out.count(str(missing)) == 1 and "bus dxl not open, its 24 servos not read" in out
     assert "body_yaw_1" not in out                                  # no row per servo of a closed bus
+
+
+def test_model_speed_says_why_its_v_open_is_faster_than_a_walk(capsys):
+    from polypod.cli import main
+    assert main(["model", "speed"]) == 0
+    first = capsys.readouterr().out.splitlines()[0]
+    assert "= 0.597 BLC (kinematic steady state: the no-slip speed of the ideal gait's geometry" in first
+    assert "--v-open-blc takes a measured one" in first

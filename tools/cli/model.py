@@ -143,7 +143,9 @@ def _speed(board, args) -> int:
             v_open, how = args.v_open_blc * board.body_length_m / board.gait.period_s, "given"
         else:
             v_open = v_geo if v_geo is not None else speed_model.flat_ground(board).v_open_m_s
-            how = "kinematic steady state"
+            how = ("kinematic steady state: the no-slip speed of the ideal gait's geometry, faster than a "
+                   "simulated or real flat walk, which also pays for belly drag, slipping toes and servo speed "
+                   "limits; --v-open-blc takes a measured one")
         k = speed_model.k_from_geometry(board, v_open)
         k_source = f"from geometry at v_open = {v_open:.4f} m/s = " \
                    f"{v_open * board.gait.period_s / board.body_length_m:.3f} BLC ({how})"
