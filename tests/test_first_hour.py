@@ -249,3 +249,33 @@ def test_model_speed_says_why_its_v_open_is_faster_than_a_walk(capsys):
     first = capsys.readouterr().out.splitlines()[0]
     assert "= 0.597 BLC (kinematic steady state: the no-slip speed of the ideal gait's geometry" in first
     assert "--v-open-blc takes a measured one" in first
+
+
+def test_the_contact_maps_ideal_stance_is_the_papers_pattern(tmp_path, capsys):
+    from polypod import boards
+    from polypod.cli import main
+    from polypod.cli.plot import ideal_stance
+    b = boards.load_board("centipede12")                 # N = 6, xi = 1, D = 0.5
+    rows = ideal_stance(b, cycles=2, bins=48)
+    # L1 stands while mod(tau_c, 2 pi) < pi, tau_c = tau_b - (1/6 + 1/2) pi: tau_b in [2 pi/3, 5 pi/3),
+    # the bin centres (b + 0.5)/48 x 2 pi in it are bins 16..39; R1 half a cycle later
+    assert rows[b.leg_names.index("L1")][:48] == [0] * 16 + [1] * 24 + [0] * 8
+    assert rows[b.leg_names.index("R1")][:48] == [1] * 16 + [0] * 24 + [1] * 8
+    # L2 lags by 2 pi xi / N: 8 bins later
+    assert rows[b.leg_names.index("L2")][:48] == [1] * 0 + [0] * 24 + [1] * 24
+    assert all(r[:48] == r[48:] for r in rows)
+    tel = tmp_path / "run.jsonl"
+    assert main(["run", "--cycles", "1", "--terrain", "flat", "--telemetry", str(tel)]) == 0
+    capsys.readouterr()
+    assert main(["plot", str(tel), "--out", str(tmp_path)]) == 0
+    assert (tmp_path / "contact_map.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_experiment_tables_give_gains_in_per_cent_and_no_nan():
+    from polypod.lab.experiments import format_table
+    rows = [{"a_v_deg": 0, "speed_blc_mean": 0.25, "gain": None},
+            {"a_v_deg": 10, "speed_blc_mean": 0.30, "baseline": "x", "gain": 0.2, "std_ratio": float("nan")}]
+    lines = format_table(rows).splitlines()
+    assert lines[0].split() == ["a_v_deg", "speed_blc_mean", "gain_pct", "std_ratio"]
+    assert lines[1].split() == ["0", "0.250", "-", "-"]
+    assert lines[2].split() == ["10", "0.300", "+20", "%", "-"]

@@ -32,6 +32,24 @@ def _matplotlib():
     return plt
 
 
+def ideal_stance(board, cycles: int, bins: int) -> list[list[int]]:
+    """Per leg, 1 where the gait's ideal contact pattern has it in stance, at the centre
+    of each of `bins` phase bins of each cycle (the bins of the telemetry's contact map)."""
+    from polypod.firmware.gait import Gait
+    gait = Gait(board)
+    period = board.gait.period_s
+    per_bin = [gait.targets((b + 0.5) / bins * period, 0.0)[1] for b in range(bins)]
+    return [[int(per_bin[b][k]) for _ in range(cycles) for b in range(bins)] for k in range(len(board.legs))]
+
+
+def _board_of(header):
+    from polypod import boards
+    try:
+        return boards.load_board(header.get("board_path") or header["board"])
+    except (boards.BoardError, OSError):
+        return None
+
+
 def plot_run(args) -> int:
     import numpy as np
 
@@ -48,12 +66,21 @@ def plot_run(args) -> int:
     code = {"1": 1.0, "0": 0.0, "?": np.nan, " ": np.nan}
     rows = [[code[ch] for c in cycles for ch in c["contact_map"][leg]] for leg in legs]
     img = np.array(rows)
-    fig, ax = plt.subplots(figsize=(9, 0.35 * len(legs) + 1.5))
-    ax.imshow(img, aspect="auto", interpolation="nearest", cmap="Greys", vmin=0, vmax=1,
-              extent=(0, len(cycles), len(legs) - 0.5, -0.5))
-    ax.set_yticks(range(len(legs)), legs)
-    ax.set_xlabel("gait cycle")
-    ax.set_title(f"sensed contact (black) — {header['board']}, {header.get('terrain') or 'hardware'}")
+    board = _board_of(header)
+    ideal = None
+    if board is not None and list(board.leg_names) == legs:
+        ideal = np.array(ideal_stance(board, len(cycles), len(cycles[0]["contact_map"][legs[0]])), dtype=float)
+    panels = [("ideal stance (black), the gait's contact pattern", ideal)] if ideal is not None else []
+    panels.append((f"sensed contact (black, grey unknown) — {header['board']}, {header.get('terrain') or 'hardware'}",
+                   img))
+    fig, axes = plt.subplots(len(panels), 1, figsize=(9, len(panels) * (0.35 * len(legs) + 1.2)), squeeze=False)
+    cmap = plt.get_cmap("Greys").with_extremes(bad="0.75")
+    for ax, (title, data) in zip(axes[:, 0], panels):
+        ax.imshow(np.ma.masked_invalid(data), aspect="auto", interpolation="nearest", cmap=cmap, vmin=0, vmax=1,
+                  extent=(0, len(cycles), len(legs) - 0.5, -0.5))
+        ax.set_yticks(range(len(legs)), legs)
+        ax.set_xlabel("gait cycle")
+        ax.set_title(title, fontsize=10)
     fig.tight_layout()
     contact_png = os.path.join(args.out, FIGURES[0])
     fig.savefig(contact_png, dpi=120)

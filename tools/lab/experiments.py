@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import json
 import math
+import os
+import sys
 from dataclasses import dataclass, field
 
 from polypod.lab import runner
@@ -18,6 +20,9 @@ from polypod.lab.trials import Trial, mean_std, paired_difference
 
 BOARDS = {8: "centipede8", 12: "centipede12"}
 SWEPT_KEYS = ("a_v_deg", "k_p_deg", "update_every_cycles", "frequency_hz", "vertical_phase_deg", "r_g")
+AXIS_LABELS = {"a_v_deg": "vertical amplitude A_v (deg)", "k_p_deg": "gain K_p (deg)",
+               "update_every_cycles": "A_v updated every ... gait cycles", "frequency_hz": "gait frequency (Hz)",
+               "vertical_phase_deg": "vertical phase (deg)", "r_g": "rugosity R_g"}
 
 
 @dataclass
@@ -257,20 +262,27 @@ EXPERIMENTS = {
 
 
 # ---------------------------------------------------------------- output
+PER_CENT = ("gain",)      # fractions in the rows, per cent in the table (as the README quotes them)
+
+
 def format_table(rows: list[dict]) -> str:
+    """The rows as a table: gains in per cent, '-' where there is no value (the baseline
+    row itself; a std ratio against a baseline that does not vary, as on flat ground)."""
     if not rows:
         return "(no rows)"
     keys = [k for k in rows[0] if k not in ("baseline", "cycles", "gamma_std")]
     for r in rows:
         keys += [k for k in r if k not in keys and k not in ("baseline", "cycles", "gamma_std")]
 
-    def fmt(v):
-        if v is None:
+    def fmt(k, v):
+        if v is None or (isinstance(v, float) and not math.isfinite(v)):
             return "-"
+        if k in PER_CENT:
+            return f"{100 * v:+.0f} %"
         if isinstance(v, float):
-            return "nan" if not math.isfinite(v) else f"{v:.3f}"
+            return f"{v:.3f}"
         return str(v)
-    cols = [[k] + [fmt(r.get(k)) for r in rows] for k in keys]
+    cols = [[k + ("_pct" if k in PER_CENT else "")] + [fmt(k, r.get(k)) for r in rows] for k in keys]
     widths = [max(len(x) for x in col) for col in cols]
     lines = ["  ".join(col[i].rjust(w) for col, w in zip(cols, widths)) for i in range(len(rows) + 1)]
     return "\n".join(lines)
@@ -286,28 +298,34 @@ def plot(rows: list[dict], name: str, path: str) -> None:
     import matplotlib.pyplot as plt
     swept = next((k for k in SWEPT_KEYS if any(r.get(k) is not None for r in rows) and
                   len({r.get(k) for r in rows}) > 1), None)
-    fig, ax = plt.subplots(figsize=(7, 4.5))
+    fig, (ax, ax_g) = plt.subplots(1, 2, figsize=(11, 4.5))
+    trials = rows[0].get("trials", "?")
+    panels = ((ax, "speed_blc", "speed (body lengths a cycle)"), (ax_g, "gamma", "contact ratio gamma"))
     if swept:
         groups: dict[tuple, list[dict]] = {}
         for r in rows:
             key = tuple((k, r[k]) for k in ("legs", "terrain", "controller", "legs_type", "a_v_deg", "r_g")
                         if k in r and k != swept)
             groups.setdefault(key, []).append(r)
-        for key, rs in groups.items():
-            ax.errorbar([r[swept] for r in rs], [r["speed_blc_mean"] for r in rs],
-                        yerr=[r["speed_blc_std"] for r in rs], marker="o", capsize=3,
-                        label=", ".join(f"{k}={v}" for k, v in key))
-        ax.set_xlabel(swept)
+        for a, field, _ in panels:
+            for key, rs in groups.items():
+                a.errorbar([r[swept] for r in rs], [r[f"{field}_mean"] for r in rs],
+                           yerr=[r[f"{field}_std"] for r in rs], marker="o", capsize=3,
+                           label=", ".join(f"{k} {v}" for k, v in key))
+            a.set_xlabel(AXIS_LABELS.get(swept, swept))
     else:
         labels = [f"{r['legs']} legs {r['controller']}" + (f" {r['a_v_deg']}" if r.get("a_v_deg") is not None else "")
                   for r in rows]
-        ax.bar(range(len(rows)), [r["speed_blc_mean"] for r in rows], yerr=[r["speed_blc_std"] for r in rows],
-               capsize=3)
-        ax.set_xticks(range(len(rows)), labels, rotation=30, ha="right", fontsize=8)
-    ax.set_ylabel("speed (body lengths per cycle)")
-    ax.set_title(f"polypod experiment {name}")
+        for a, field, _ in panels:
+            a.bar(range(len(rows)), [r[f"{field}_mean"] for r in rows], yerr=[r[f"{field}_std"] for r in rows],
+                  capsize=3)
+            a.set_xticks(range(len(rows)), labels, rotation=30, ha="right", fontsize=8)
+    for a, _, label in panels:
+        a.set_ylabel(label)
+    ax_g.set_ylim(0, 1.05)
+    fig.suptitle(f"polypod experiment {name}: mean over {trials} trials, error bars one standard deviation (SD)")
     if swept:
-        ax.legend(fontsize=7)
+        ax_g.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.02, 1.0), borderaxespad=0)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
@@ -364,6 +382,8 @@ def experiment(args) -> int:
     else:
         print(f"experiment {args.name} ({args.sim} simulator, {args.trials} trials per condition)")
         print(format_table(rows))
+    if args.plot:
+        print(f"plot written to {os.path.abspath(args.plot)}", file=sys.stderr if args.json else sys.stdout)
     return 0
 
 
