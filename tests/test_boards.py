@@ -126,6 +126,7 @@ def test_bad_calibration_entries(write_board, tmp_path, cal, key, hint):
     assert msg.startswith(f"{cal_path}: {key}:") and hint in msg
 
 
+@pytest.mark.slow
 def test_cli_reports_bad_board_in_one_line(cli_env):
     r = subprocess.run([sys.executable, "-m", "polypod", "run", "--set", "gait.duty_factor=0.25"],
                        capture_output=True, text=True, env=cli_env)

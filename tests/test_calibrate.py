@@ -67,6 +67,7 @@ def no_temp_files(folder) -> bool:
 
 
 # ---------------------------------------------------------------- scan
+@pytest.mark.slow
 def test_scan_lists_every_servo_at_every_baud_and_protocol(capsys):
     servos = [ax12a(1, baud=1_000_000), ax12a(3, baud=57_600), *two_xl430(1, 2, baud=57_600),
               two_xl430(2, 4, baud=115_200)[1]]
@@ -83,6 +84,7 @@ def test_scan_lists_every_servo_at_every_baud_and_protocol(capsys):
     assert "57600 bps, protocol 2.0" in out.err  # progress
 
 
+@pytest.mark.slow
 def test_scan_uses_the_2_0_broadcast_ping_for_the_whole_range(capsys):
     with DynamixelEmulator([*two_xl430(31, 200, baud=57_600)]) as emu:
         rc = cli(["scan", "--port", emu.path, "--protocol", "2", "--baud", "57600"])
@@ -105,6 +107,7 @@ def test_scan_of_a_missing_device_is_one_line(capsys, tmp_path):
 
 
 # ---------------------------------------------------------------- set-id
+@pytest.mark.slow
 def test_set_id_renumbers_one_servo_after_confirmation(keyboard, capsys):
     new = ax12a(1, baud=57_600)
     with DynamixelEmulator([new, ax12a(14)]) as emu:
@@ -117,6 +120,7 @@ def test_set_id_renumbers_one_servo_after_confirmation(keyboard, capsys):
     assert "ID 1 -> 13" in capsys.readouterr().out
 
 
+@pytest.mark.slow
 def test_set_id_renumbers_a_2xl430_axis_at_its_factory_baud(capsys):
     a, b = two_xl430(1, 2, baud=57_600)
     with DynamixelEmulator([a, b]) as emu:
@@ -125,6 +129,7 @@ def test_set_id_renumbers_a_2xl430_axis_at_its_factory_baud(capsys):
     assert (a.id, b.id) == (11, 12)
 
 
+@pytest.mark.slow
 def test_set_id_refuses_an_id_another_servo_has(capsys):
     new, old = ax12a(1, baud=57_600), ax12a(13, baud=1_000_000)   # at another baud: still a clash later
     with DynamixelEmulator([new, old]) as emu:
@@ -134,6 +139,7 @@ def test_set_id_refuses_an_id_another_servo_has(capsys):
     assert "ID 13 is already taken" in out and "1000000" in out
 
 
+@pytest.mark.slow
 def test_set_id_refuses_when_two_servos_answer_to_from(capsys):
     ax, xl = ax12a(1, baud=1_000_000), two_xl430(1, 2, baud=57_600)
     with DynamixelEmulator([ax, *xl]) as emu:
@@ -142,6 +148,7 @@ def test_set_id_refuses_when_two_servos_answer_to_from(capsys):
     assert "two servos" in capsys.readouterr().out
 
 
+@pytest.mark.slow
 def test_set_id_of_an_id_nobody_has(capsys):
     with DynamixelEmulator([ax12a(5)]) as emu:
         assert cli(["set-id", "--port", emu.path, "--from", "7", "--to", "13", "--yes"]) == 1
@@ -154,6 +161,7 @@ def _factory(board, baud=57_600):
     return servos_for_board(board, baud=baud)
 
 
+@pytest.mark.slow
 def test_setup_moves_every_servo_to_the_board_settings(tmp_path, b8, capsys):
     servos = _factory(b8)
     servos[0].baud = 1_000_000          # one 2XL430 (both axes) already moved, by hand
@@ -173,6 +181,7 @@ def test_setup_moves_every_servo_to_the_board_settings(tmp_path, b8, capsys):
     assert "16 servos set up at 1000000" in capsys.readouterr().out
 
 
+@pytest.mark.slow
 def test_setup_refuses_a_missing_servo_and_writes_nothing(tmp_path, b8, capsys):
     servos = [s for s in _factory(b8) if s.id != 23]
     with DynamixelEmulator(servos) as emu:
@@ -184,6 +193,7 @@ def test_setup_refuses_a_missing_servo_and_writes_nothing(tmp_path, b8, capsys):
     assert "leg_yaw_2 (ID 23" in out and "does not answer" in out
 
 
+@pytest.mark.slow
 def test_setup_refuses_two_servos_with_one_id(tmp_path, b8, capsys):
     servos = _factory(b8) + [ax12a(33, baud=1_000_000)]   # a second ID 33, at the board's baud
     with DynamixelEmulator(servos) as emu:
@@ -194,6 +204,7 @@ def test_setup_refuses_two_servos_with_one_id(tmp_path, b8, capsys):
     assert "ID 33 (leg_yaw_3) answers as" in out and "two servos have one ID" in out
 
 
+@pytest.mark.slow
 def test_setup_stopped_half_way_finishes_when_run_again(tmp_path, b8, monkeypatch):
     """Ctrl-C after some servos took the new baud: a second run finds them at both rates."""
     from polypod.boards.servos import AX_BAUD

@@ -80,6 +80,7 @@ def test_threshold_lands_as_the_equivalent_full_load():
     assert toe.level(load, dict(phys)["toe_full_load_frac"] * weight) == pytest.approx(50.0, abs=0.5)
 
 
+@pytest.mark.slow
 def test_draws_are_seeded_in_range_and_invertible():
     space = load_space()
     a, b, c = draw(space, 8, seed=3), draw(space, 8, seed=3), draw(space, 8, seed=4)

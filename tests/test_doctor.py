@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+import pytest
+
 from polypod import boards
 from polypod.emulators import board_file
 from polypod.emulators.dynamixel_emulator import DynamixelEmulator, servos_for_board
@@ -81,6 +83,7 @@ def test_a_healthy_robot(tmp_path, monkeypatch, capsys):
         assert expect in whats
 
 
+@pytest.mark.slow
 def test_problems_each_with_its_fix(tmp_path, monkeypatch, capsys):
     b8 = boards.load_board("centipede8")
     servos = [s for s in servos_for_board(b8) if s.id != 23]

@@ -379,6 +379,7 @@ def test_xl_positions_by_one_sync_read_when_asked(board, emu):
 
 
 # ------------------------------------------------------------------ faults
+@pytest.mark.slow
 def test_one_dropped_reply_rides_through(live, emu, board):
     j, ev, clock = live
     for _ in range(2):                             # past the XL health and leg_yaw_1

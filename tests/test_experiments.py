@@ -8,6 +8,8 @@ import pytest
 
 from polypod.cli import main
 
+pytestmark = pytest.mark.slow   # the fast subset (-m "not slow") leaves this module out
+
 KEYS = {"legs", "terrain", "controller", "trials", "speed_blc_mean", "speed_blc_std", "gamma_mean"}
 SWEPT = {"av-sweep": "a_v_deg", "kp-sweep": "k_p_deg", "update-rate": "update_every_cycles",
          "frequency": "frequency_hz", "vertical-phase": "vertical_phase_deg", "compliance": "a_v_deg",

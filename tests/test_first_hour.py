@@ -148,6 +148,7 @@ def test_version_and_a_description_and_help_for_every_command_and_option(capsys)
     assert "firmware/CONVENTIONS.md" in build_parser()._subparsers._group_actions[0].choices["gait"].description
 
 
+@pytest.mark.slow
 def test_a_simulated_run_says_what_it_walks_on_in_m_s_too_and_where_its_telemetry_went(tmp_path, capsys):
     from polypod import boards
     from polypod.cli import main

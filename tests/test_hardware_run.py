@@ -83,6 +83,7 @@ def walking_writes(emu, board, a_v_rad):
     return ks
 
 
+@pytest.mark.slow
 def test_polypod_run_hardware_walks_the_gait_on_the_emulator(robot, tmp_path, capsys):
     from polypod.cli import main
     emu, chip, path = robot
@@ -109,6 +110,7 @@ def test_polypod_run_hardware_walks_the_gait_on_the_emulator(robot, tmp_path, ca
     assert cycles[-1]["counts"]["L1"] == [240, 240] and cycles[-1]["counts"]["L2"] == [20, 20]
 
 
+@pytest.mark.slow
 def test_a_servo_falling_silent_stops_the_robot_safely_and_is_named(robot):
     emu, chip, path = robot
     board = boards.load_board(str(path), SHORT)
@@ -128,6 +130,7 @@ def test_a_servo_falling_silent_stops_the_robot_safely_and_is_named(robot):
     assert emu.servo(13).goal_ticks == 512                   # leg_yaw_1 ramped to neutral first
 
 
+@pytest.mark.slow
 def test_an_unplugged_mpr121_holds_a_v_and_the_loop_goes_on(robot):
     emu, chip, path = robot
     board = boards.load_board(str(path), SHORT + ["controller.a_v_start_deg=15"])

@@ -16,6 +16,8 @@ import pytest
 from polypod.firmware.publish import Publisher
 from polypod.firmware.telemetry import read_telemetry
 
+pytestmark = pytest.mark.slow   # the fast subset (-m "not slow") leaves this module out
+
 INSTALL = ("headless Chromium is needed for this test: on Debian run `bash tools/test.sh` once as root "
            "(it apt-get installs chromium and chromium-driver), or apt-get install chromium chromium-driver")
 

@@ -3,7 +3,11 @@ terrain patch fixed where the simulator laid it."""
 import subprocess
 import sys
 
+import pytest
+
 import numpy as np
+
+pytestmark = pytest.mark.slow   # the fast subset (-m "not slow") leaves this module out
 
 
 def test_mjcf_file_loads_with_the_terrain_patch(tmp_path, cli_env, board12):

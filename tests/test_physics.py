@@ -263,6 +263,7 @@ def test_vertical_wave_lowers_gamma_on_flat_ground(b12):
     assert waved.gamma_mean < plain.gamma_mean - 0.05
 
 
+@pytest.mark.slow
 def test_paper_coordination_walks_forward_faster_than_pi_shift(b8):
     paper = run_trial(Trial("centipede8", "flat", 0, 2, "open:0", sim="physics", overrides=FAST_RAMP))
     shifted = run_trial(Trial("centipede8", "flat", 0, 2, "open:0", sim="physics", overrides=FAST_RAMP,

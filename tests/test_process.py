@@ -6,7 +6,11 @@ import subprocess
 import sys
 import time
 
+import pytest
+
 from polypod.firmware.telemetry import read_telemetry
+
+pytestmark = pytest.mark.slow   # the fast subset (-m "not slow") leaves this module out
 
 FAST = ["--terrain", "flat", "--realtime", "--cycles", "0", "--set", "gait.period_s=0.5",
         "--set", "loop.ramp_s=0.2", "--set", "loop.stop_ramp_s=0.3"]

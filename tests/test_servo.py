@@ -105,6 +105,7 @@ def test_reboot_clears_an_xl430_error_and_the_ax12a_has_none(bus, capsys):
     refused(capsys, "Protocol 1.0 has no reboot instruction", "power-cycle")
 
 
+@pytest.mark.slow
 def test_factory_reset_asks_first_and_keeps_the_id_and_baud(bus, capsys, monkeypatch):
     ax, xl = bus.servo(13), bus.servo(12)
     ax.table[5] = xl.table[9] = 7                             # return delays changed

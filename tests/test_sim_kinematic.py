@@ -315,6 +315,7 @@ def test_vertical_wave_keeps_flat_ground_contact_to_20_deg_and_lowers_it_at_50()
     assert walk("flat", a_v_deg=50.0)[0] < flat - 0.2
 
 
+@pytest.mark.slow
 def test_rugosity_lowers_contact_and_speed():
     seeds = (1, 2, 3)
     rough = [walk("rugose:0.32", seed=s) for s in seeds]
@@ -332,6 +333,7 @@ def test_the_eight_legged_robot_walks_forward_too():
     assert gamma >= 0.9 and min(blc) > 0.1
 
 
+@pytest.mark.slow
 def test_the_same_seed_gives_the_same_run_and_another_seed_another():
     a = walk("rugose:0.32", seed=11, cycles=1)
     b = walk.__wrapped__("rugose:0.32", seed=11, cycles=1)     # a fresh run, not the cached one

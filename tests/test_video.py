@@ -4,9 +4,13 @@ import json
 import subprocess
 import sys
 
+import pytest
+
 import numpy as np
 
 from polypod.firmware.telemetry import read_telemetry
+
+pytestmark = pytest.mark.slow   # the fast subset (-m "not slow") leaves this module out
 
 SHORT = ["--terrain", "flat", "--cycles", "1", "--set", "gait.period_s=0.5", "--set", "loop.ramp_s=0.2",
          "--set", "loop.stop_ramp_s=0.3"]

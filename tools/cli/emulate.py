@@ -32,6 +32,9 @@ def register(sub) -> None:
 
 def emulate(args) -> int:
     from polypod.emulators.robot import EMULATED_LATENCY_MS, EMULATED_RATE_HZ, VirtualRobot
+    if args.set:
+        raise ValueError("--set does not carry into the emulated board's copy: pass it to the commands you run "
+                         "against the emulator")
     board = load(args)
     directory = Path(args.dir) if args.dir else Path(tempfile.mkdtemp(prefix="polypod-emulate-"))
     stop = threading.Event()

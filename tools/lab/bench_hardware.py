@@ -40,8 +40,12 @@ def _emulator():
 
 
 def _board_on(board, device: str):
+    """The board on the emulator's pty, with the emulator's reply allowance (a Python
+    thread on a shared machine: a reply late by a scheduling slice is not a lost servo)."""
     import dataclasses
-    buses = tuple(dataclasses.replace(b, device=device) for b in board.buses)
+    from polypod.emulators.robot import EMULATED_LATENCY_MS
+    buses = tuple(dataclasses.replace(b, device=device, latency_ms=max(b.latency_ms, EMULATED_LATENCY_MS))
+                  for b in board.buses)
     return dataclasses.replace(board, buses=buses)
 
 
