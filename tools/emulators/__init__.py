@@ -1,6 +1,9 @@
-"""Device emulators for the tests: a Dynamixel bus over a pseudo-terminal
-(`dynamixel_emulator`) and a register-level MPR121 behind the smbus2 call surface
-(`mpr121_model`). Neither shares code with the drivers in hal/."""
+"""Device emulators: a Dynamixel bus over a pseudo-terminal (`dynamixel_emulator`), a
+register-level MPR121 behind the smbus2 call surface (`mpr121_model`) or a Unix socket
+(`i2c_server`), and both as a virtual robot (`robot`, what `polypod emulate` runs).
+The tests, `polypod emulate` and `polypod bench` use them. None shares code with the
+drivers in hal/ or with the servo catalogue: their independence is what makes the
+tests worth anything."""
 from __future__ import annotations
 
 import re
