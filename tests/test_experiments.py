@@ -77,6 +77,7 @@ def test_experiment_plot_and_run_plot(tmp_path, capsys):
     assert main(["experiment", "kp-sweep", "--sim", "kinematic", "--trials", "2", "--cycles", "1",
                  "--quiet", "--plot", str(png)]) == 0
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert capsys.readouterr().out.splitlines()[-1] == f"plot written to {png}"
     tel = tmp_path / "run.jsonl"
     assert main(["run", "--cycles", "3", "--telemetry", str(tel), "--board", "centipede8"]) == 0
     capsys.readouterr()

@@ -280,3 +280,25 @@ def test_experiment_tables_give_gains_in_per_cent_and_no_nan():
     assert lines[0].split() == ["a_v_deg", "speed_blc_mean", "gain_pct", "std_ratio"]
     assert lines[1].split() == ["0", "0.250", "-", "-"]
     assert lines[2].split() == ["10", "0.300", "+20", "%", "-"]
+
+
+def test_the_sweep_plot_has_labelled_axes_says_sd_keeps_its_legend_off_the_data_and_shows_gamma(tmp_path,
+                                                                                                  monkeypatch):
+    import matplotlib.figure
+
+    from polypod.lab.experiments import plot
+    figures = []
+    monkeypatch.setattr(matplotlib.figure.Figure, "savefig", lambda fig, *a, **k: figures.append(fig))
+    rows = [{"legs": legs, "terrain": "rugose:0.32", "controller": f"open:{a}", "a_v_deg": a, "trials": 3,
+             "speed_blc_mean": 0.2 + a / 1000, "speed_blc_std": 0.01, "gamma_mean": 0.8 - a / 100, "gamma_std": 0.02}
+            for legs in (8, 12) for a in (0, 10, 20)]
+    plot(rows, "av-sweep", str(tmp_path / "x.png"))
+    [fig] = figures
+    speed, gamma = fig.axes
+    assert speed.get_xlabel() == gamma.get_xlabel() == "vertical amplitude A_v (deg)"
+    assert speed.get_ylabel() == "speed (body lengths a cycle)" and gamma.get_ylabel() == "contact ratio gamma"
+    assert "3 trials" in fig._suptitle.get_text() and "standard deviation (SD)" in fig._suptitle.get_text()
+    legend = gamma.get_legend()
+    assert legend is not None and len(legend.get_texts()) == 2
+    fig.canvas.draw()
+    assert legend.get_window_extent().x0 >= gamma.get_window_extent().x1      # beside the axes, not on the points

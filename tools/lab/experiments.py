@@ -302,10 +302,14 @@ def plot(rows: list[dict], name: str, path: str) -> None:
     trials = rows[0].get("trials", "?")
     panels = ((ax, "speed_blc", "speed (body lengths a cycle)"), (ax_g, "gamma", "contact ratio gamma"))
     if swept:
+        def follows_swept(k):   # e.g. controller open:A in an A_v sweep: one line, not one per point
+            pairs = {(r[swept], r.get(k)) for r in rows}
+            return len(pairs) == len({s for s, _ in pairs}) == len({v for _, v in pairs})
+        fields = [k for k in ("legs", "terrain", "controller", "legs_type", "a_v_deg", "r_g")
+                  if k != swept and any(k in r for r in rows) and not follows_swept(k)]
         groups: dict[tuple, list[dict]] = {}
         for r in rows:
-            key = tuple((k, r[k]) for k in ("legs", "terrain", "controller", "legs_type", "a_v_deg", "r_g")
-                        if k in r and k != swept)
+            key = tuple((k, r[k]) for k in fields if k in r)
             groups.setdefault(key, []).append(r)
         for a, field, _ in panels:
             for key, rs in groups.items():
