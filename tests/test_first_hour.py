@@ -302,3 +302,16 @@ def test_the_sweep_plot_has_labelled_axes_says_sd_keeps_its_legend_off_the_data_
     assert legend is not None and len(legend.get_texts()) == 2
     fig.canvas.draw()
     assert legend.get_window_extent().x0 >= gamma.get_window_extent().x1      # beside the axes, not on the points
+
+
+def test_the_emulators_share_no_code_with_the_drivers_or_the_servo_catalogue():
+    import ast
+    drivers = ("polypod.hal.dynamixel", "polypod.hal.dynamixel_port", "polypod.hal.dynamixel_table",
+               "polypod.hal.dynamixel_scan", "polypod.hal.mpr121", "polypod.hal.i2c_socket", "polypod.hal.robot",
+               "polypod.boards.servos")
+    for path in sorted((ROOT / "tools" / "emulators").glob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text())):
+            names = [a.name for a in node.names] if isinstance(node, ast.Import) else \
+                [node.module] if isinstance(node, ast.ImportFrom) and node.module else []
+            bad = [n for n in names if any(n == d or n.startswith(d + ".") for d in drivers)]
+            assert not bad, f"{path.name} imports {bad}"
