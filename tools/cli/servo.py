@@ -21,6 +21,9 @@ import time
 from polypod.cli.calibrate import Prompt, _id_type, _latency
 
 DEFAULT_SPEED_DEG_S = 30.0
+# One servo, by hand: a reply that does not come costs this wait, one that comes costs
+# nothing, so be generous (a loaded machine or an emulator can answer late).
+REPLY_WAIT_MS = 50.0
 XL_OPERATING_MODES = {1: "velocity", 3: "position", 4: "extended position", 16: "PWM"}
 XL_ERRORS = {1: "result fail", 2: "instruction error", 3: "CRC error", 4: "data range error", 5: "data length error",
              6: "data limit error", 7: "access error"}
@@ -122,13 +125,18 @@ def _baud_of(servo: Servo, code: int) -> str:
 def connect(args) -> Servo:
     from polypod.boards.servos import CONTROL_TABLES, MODEL_BY_NUMBER, MODELS, product
     from polypod.hal.dynamixel_port import open_port
-    from polypod.hal.dynamixel_scan import patient, ping_known
-    port = open_port(args.port, args.baud, _latency(args.port, 1.0))
+    latency = _latency(args.port, 1.0)
+    port = open_port(args.port, args.baud, latency)
     try:
         port.port.clearPort()                   # nothing left over from whoever had the port before
-        patient(port)
+        port.set_timeout_ms(REPLY_WAIT_MS + latency)
+        number = None
         for protocol in [args.protocol] if args.protocol else [2, 1]:
-            number = ping_known(port, args.id, protocol)
+            for _ in range(2):
+                number = port.ping(args.id, protocol)
+                if number is not None:
+                    break
+                port.settle()                   # a late reply must not answer the next request
             if number is not None:
                 break
         else:
