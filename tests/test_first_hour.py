@@ -129,9 +129,7 @@ def test_version_and_a_description_and_help_for_every_command_and_option(capsys)
 
     from polypod import __version__
     from polypod.cli import build_parser, main
-    with pytest.raises(SystemExit) as e:
-        main(["--version"])
-    assert e.value.code == 0 and capsys.readouterr().out.strip() == f"polypod {__version__}"
+    assert main(["--version"]) == 0 and capsys.readouterr().out.strip() == f"polypod {__version__}"
     missing = []
 
     def walk(parser, name):
