@@ -275,13 +275,14 @@ def handler(args) -> int:
 def register(sub) -> None:
     p = sub.add_parser("surrogate", help="identify the kinematic simulator from the physics one (flat), test on rough",
                        description=__doc__.split("\n\n")[1])
-    p.add_argument("action", choices=("identify", "agreement"))
+    p.add_argument("action", choices=("identify", "agreement"),
+                   help="identify: fit the kinematic constants on flat ground; agreement: compare on rough ground")
     p.add_argument("--write", action="store_true", help="identify: write sim_hal/kinematic_identified.toml")
     p.add_argument("--seeds", type=int, default=16, help="agreement: rough-ground seeds (default 16)")
     p.add_argument("--seed", type=int, default=1, help="agreement: first seed (default 1, as av-sweep)")
     p.add_argument("--results", default=None, metavar="JSONL",
                    help="agreement: keep finished trials here and reuse them (only changed trials run again)")
     p.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
-    p.add_argument("--json", action="store_true")
-    p.add_argument("--quiet", action="store_true")
+    p.add_argument("--json", action="store_true", help="print one JSON object instead of the tables")
+    p.add_argument("--quiet", action="store_true", help="no progress on stderr")
     p.set_defaults(func=handler)
