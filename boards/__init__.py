@@ -17,8 +17,9 @@ from polypod.boards.calibration import (  # noqa: F401
 )
 from polypod.boards.config import (  # noqa: F401
     ROLES, Board, BoardError, Bus, Chip, Controller, GaitSection, Geometry, Joint, Leg, Loop, Safety, Sensors,
+    check_writable, is_shipped,
 )
 from polypod.boards.loader import (  # noqa: F401
-    BOARDS_DIR, apply_override, board_names, build_board, check_writable, is_shipped, load_board, resolve,
+    BOARDS_DIR, apply_override, board_names, build_board, load_board, resolve,
 )
 from polypod.boards.schema import A_V_CAP_DEG, CONTROLLER_MODES, SERVO_POLICIES  # noqa: F401

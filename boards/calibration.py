@@ -15,7 +15,7 @@ import tomllib
 from datetime import datetime, timezone
 from pathlib import Path
 
-from polypod.boards.config import BoardError
+from polypod.boards.config import BoardError, check_writable
 from polypod.boards.schema import Reader
 
 SECTIONS = ("offsets_deg", "thresholds_counts", "meta")
@@ -116,7 +116,6 @@ def write_calibration(board, offsets_deg: dict | None = None, thresholds_counts:
 
     `step` names the meta key that gets the time (e.g. "zeroed"). A file the loader
     would refuse is never written: it would stop the robot."""
-    from polypod.boards.loader import check_writable
     check_writable(board)
     offsets, th, meta = read_calibration(board)
     offsets.update(offsets_deg or {})

@@ -5,6 +5,7 @@ Built by `polypod.boards.loader` from a board file and its calibration file.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from pathlib import Path
 
 ROLES = ("body_yaw", "body_pitch", "leg_yaw", "leg_lift")
 
@@ -168,3 +169,20 @@ class Board:
             if b.name == name:
                 return b
         raise KeyError(name)
+
+
+# ---------------------------------------------------------------- shipped boards
+_SHIPPED_DIR = Path(__file__).resolve().parent   # where the shipped board files are (loader.BOARDS_DIR)
+
+
+def is_shipped(board) -> bool:
+    """A board loaded by name from the installed package (read-only: copy it to own it)."""
+    return bool(board.path) and Path(board.path).resolve().parent == _SHIPPED_DIR
+
+
+def check_writable(board) -> None:
+    """Refuse, with the fix, to write a calibration beside a shipped board."""
+    if is_shipped(board):
+        raise BoardError(f"{board.name} is a board shipped inside the installed package, which is read-only: make "
+                         f"it yours first with polypod board copy {board.name} PATH (or sudo polypod service "
+                         f"install --board {board.name}, which copies it to /etc/polypod), then give --board PATH")

@@ -79,19 +79,6 @@ def _blame_override(e: BoardError, path: str, overrides: Iterable[str]) -> Board
     return e
 
 
-def is_shipped(board) -> bool:
-    """A board loaded by name from the installed package (read-only: copy it to own it)."""
-    return bool(board.path) and Path(board.path).resolve().parent == BOARDS_DIR
-
-
-def check_writable(board) -> None:
-    """Refuse, with the fix, to write a calibration beside a shipped board."""
-    if is_shipped(board):
-        raise BoardError(f"{board.name} is a board shipped inside the installed package, which is read-only: make "
-                         f"it yours first with polypod board copy {board.name} PATH (or sudo polypod service "
-                         f"install --board {board.name}, which copies it to /etc/polypod), then give --board PATH")
-
-
 def apply_override(raw: dict, item: str, path: str) -> None:
     """`--set gait.period_s=3` style: the value is parsed as TOML, else taken as a string."""
     if "=" not in item:
