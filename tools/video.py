@@ -22,7 +22,12 @@ import time
 
 from polypod.hal.interfaces import CONTACT, NO_CONTACT
 
-VIDEO_HINT = "video needs imageio and its ffmpeg package: pip install 'polypod[video]'"
+
+def _video_hint() -> str:
+    from polypod import install_hint
+    return f"video needs imageio and its ffmpeg package: {install_hint('video')}"
+
+
 GL_HINT = ("offscreen rendering failed ({err}); install EGL (Debian: apt-get install libegl1 libegl-mesa0 "
            "libgl1-mesa-dri libopengl0) and set MUJOCO_GL=egl, or OSMesa (libosmesa6) with MUJOCO_GL=osmesa")
 TOE_RGBA = {CONTACT: (0.1, 0.8, 0.2, 1.0), NO_CONTACT: (0.9, 0.15, 0.1, 1.0)}
@@ -159,7 +164,7 @@ def _writer(path: str, fps: float):
         import imageio.v2 as iio
         import imageio_ffmpeg  # noqa: F401  (the encoder binary; imageio alone has none)
     except ImportError:
-        raise ValueError(VIDEO_HINT) from None
+        raise ValueError(_video_hint()) from None
     # macro_block_size=2: keep the size asked for (even), never rescale to multiples of 16
     return iio.get_writer(path, fps=fps, codec="libx264", pixelformat="yuv420p", quality=7, macro_block_size=2)
 
@@ -253,7 +258,8 @@ class KinematicPainter:
         try:
             import matplotlib
         except ImportError:
-            raise ValueError("the kinematic animation needs matplotlib: pip install 'polypod[plot,video]'") from None
+            from polypod import install_hint
+            raise ValueError(f"the kinematic animation needs matplotlib: {install_hint('plot,video')}") from None
         matplotlib.use("Agg")
         import numpy as np
         from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -376,7 +382,7 @@ def recorder_for(hal, video_path: str | None, snapshot_path: str | None, fps: fl
     try:
         import imageio  # noqa: F401  (PNG snapshot)
     except ImportError:
-        raise ValueError(VIDEO_HINT) from None
+        raise ValueError(_video_hint()) from None
     from polypod.sim.kinematic import KinematicSim
     width, height = size
     if isinstance(hal, KinematicSim):
@@ -391,6 +397,6 @@ def _writer_check() -> None:
         import imageio_ffmpeg
         imageio_ffmpeg.get_ffmpeg_exe()
     except ImportError:
-        raise ValueError(VIDEO_HINT) from None
+        raise ValueError(_video_hint()) from None
     except RuntimeError as e:
-        raise ValueError(f"{VIDEO_HINT} ({e})") from None
+        raise ValueError(f"{_video_hint()} ({e})") from None

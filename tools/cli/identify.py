@@ -51,7 +51,8 @@ def _check(args) -> int:
         try:
             import mujoco  # noqa: F401
         except ImportError:
-            print("polypod: error: the physics simulator needs MuJoCo: pip install 'polypod[physics]' "
+            from polypod import install_hint
+            print(f"polypod: error: the physics simulator needs MuJoCo: {install_hint('physics')} "
                   "(or --sim kinematic)", file=sys.stderr)
             return 2
     for k, least in (("sample", 1), ("seeds", 1), ("rounds", 0)):

@@ -24,7 +24,12 @@ from importlib import resources
 
 from polypod.firmware.publish import DEFAULT_PORT
 
-INSTALL_HINT = "the live page needs aiohttp and plotly: pip install 'polypod[live]'"
+
+def _install_hint() -> str:
+    from polypod import install_hint
+    return f"the live page needs aiohttp and plotly: {install_hint('live')}"
+
+
 KEEP_CYCLES, KEEP_STATES, KEEP_FAULTS = 100, 300, 50
 
 
@@ -149,7 +154,7 @@ def make_app(hub: Hub, token: str | None, port: int):
 def _plotly_js():
     path = resources.files("plotly").joinpath("package_data", "plotly.min.js")
     if not path.is_file():
-        raise ValueError(f"{INSTALL_HINT} (plotly.min.js not found in the plotly package)")
+        raise ValueError(f"{_install_hint()} (plotly.min.js not found in the plotly package)")
     return path
 
 
@@ -201,7 +206,7 @@ def live(args) -> int:
         import aiohttp  # noqa: F401
         import plotly  # noqa: F401
     except ImportError:
-        raise ValueError(INSTALL_HINT) from None
+        raise ValueError(_install_hint()) from None
     for name, port in (("--port", args.port), ("--from-port", args.from_port)):
         if not 1 <= port <= 65535:
             raise ValueError(f"{name} {port}: give 1..65535")

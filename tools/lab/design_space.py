@@ -183,7 +183,8 @@ def draw(space: Space, n: int, seed: int = 0) -> list[dict[str, float]]:
     try:
         from scipy.stats import qmc
     except ImportError:
-        raise ValueError("sampling the design space needs scipy: pip install 'polypod[study]'") from None
+        from polypod import install_hint
+        raise ValueError(f"sampling the design space needs scipy: {install_hint('study')}") from None
     import warnings
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")     # Sobol's balance note for n not a power of 2

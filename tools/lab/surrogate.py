@@ -251,7 +251,8 @@ def handler(args) -> int:
     try:
         import mujoco  # noqa: F401
     except ImportError:
-        raise ValueError("surrogate needs MuJoCo (the physics simulator): pip install 'polypod[physics]'") from None
+        from polypod import install_hint
+        raise ValueError(f"surrogate needs MuJoCo (the physics simulator): {install_hint('physics')}") from None
     if args.action == "identify":
         res = identify(args.workers, progress=not args.quiet)
         if args.json:
