@@ -83,16 +83,12 @@ def classify(samples: dict[str, np.ndarray]) -> list[dict]:
     dh, lowers, contact = samples["dh_m"], samples["lowers"].astype(bool), samples["contact"].astype(bool)
     air, folded = samples["gap_m"] > AIR_GAP_M, samples["fold_rad"] > FOLDED_RAD
     total = len(dh)
+    selections = [(case_name(ground, low), ((dh <= 0.0) if ground == "lower" else (dh > 0.0)) & (lowers == low))
+                  for ground, low in CASES] + [("all stance samples", np.ones(total, dtype=bool))]
     rows = []
-    everything = np.ones(total, dtype=bool)
-    for ground, low in CASES + (("all", None),):
-        if ground == "all":
-            sel = everything
-        else:
-            sel = ((dh <= 0.0) if ground == "lower" else (dh > 0.0)) & (lowers == low)
+    for name, sel in selections:
         lost, kept = sel & ~contact, sel & contact
-        rows.append({"case": "all stance samples" if ground == "all" else case_name(ground, low), "samples": int(sel.sum()),
-                     "share": float(sel.sum() / total) if total else math.nan,
+        rows.append({"case": name, "samples": int(sel.sum()), "share": float(sel.sum() / total) if total else math.nan,
                      "contact": _frac(kept, sel), "lost_in_air": _frac(lost & air, lost),
                      "lost_folded": _frac(lost & folded, lost), "kept_folded": _frac(kept & folded, kept)})
     return rows
@@ -129,10 +125,7 @@ def table(st: dict[float, list[dict]]) -> list[str]:
     lines = [f"{'case':30s}" + "".join(f"{'A_v ' + format(a, 'g'):>12s}" for a in st) + "   (contact in the case; "
              "lost: in the air / knee folded)"]
     for k in range(len(CASES) + 1):
-        row = f"{st[next(iter(st))][k]['case']:30s}"
-        for a in st:
-            r = st[a][k]
-            row += f"{r['contact']:12.3f}"
+        row = f"{st[next(iter(st))][k]['case']:30s}" + "".join(f"{st[a][k]['contact']:12.3f}" for a in st)
         row += "   " + "  ".join(f"{st[a][k]['lost_in_air']:.2f}/{st[a][k]['lost_folded']:.2f}" for a in st)
         lines.append(row)
     return lines
