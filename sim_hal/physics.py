@@ -95,6 +95,8 @@ class PhysicsSim(Hal):
         self._lift_qadr = np.array([self.model.jnt_qposadr[name(J, f"lift_{leg.name}")] for leg in board.legs])
         self._knee_qadr = np.array([self.model.jnt_qposadr[name(J, f"knee_{leg.name}")] for leg in board.legs])
         self._toe_sites = np.array([name(mj.mjtObj.mjOBJ_SITE, f"toe_{leg.name}") for leg in board.legs])
+        assemblies = [name(B, f"assembly_{i}") for i in range(1, board.modules + 1)]
+        self._leg_pivots = np.array([assemblies[k % board.modules] for k in range(len(board.legs))])
         self._steps_per_s = 1.0 / self.params.timestep_s
         self._carry_s = 0.0
         p = self.params
@@ -182,11 +184,13 @@ class PhysicsSim(Hal):
 
     def legs_truth(self) -> dict[str, np.ndarray]:
         """What the toe sensors cannot tell, per leg in board order (L1..LN, R1..RN), for
-        studies: `toe_m` (x, y, z of the toe's centre, terrain frame), `load_n` (the
+        studies: `toe_m` (x, y, z of the toe's centre, terrain frame), `pivot_m` (its
+        module's leg pivot, the shoulder bar's centre, same frame), `load_n` (the
         touch sensor's normal load), `knee_fold_rad` (0 = straight), `lift_rad` (the leg's
         rise off its stop), `toe_radius_m`."""
         d = self.data
-        return {"toe_m": d.site_xpos[self._toe_sites].copy(), "load_n": d.sensordata[self._touch_adr].copy(),
+        return {"toe_m": d.site_xpos[self._toe_sites].copy(), "pivot_m": d.xpos[self._leg_pivots].copy(),
+                "load_n": d.sensordata[self._touch_adr].copy(),
                 "knee_fold_rad": d.qpos[self._knee_qadr].copy(), "lift_rad": d.qpos[self._lift_qadr].copy(),
                 "toe_radius_m": self.params.toe_radius_m}
 

@@ -15,14 +15,17 @@ def test_classify_by_hand():
     contact = np.array([1, 0, 0, 1, 0, 1, 0, 0], dtype=bool)
     gap = np.array([0.0, 0.01, 0.001, 0.0, 0.02, 0.0, 0.0, 0.004])
     fold = np.array([0.0, 0.0, 0.3, 0.0, 0.0, 0.5, 0.4, 0.0])
+    pivot = np.array([0.07, 0.08, 0.09, 0.06, 0.05, 0.07, 0.08, 0.06])
     rows = {r["case"]: r for r in classify({"dh_m": dh, "lowers": lowers, "contact": contact, "gap_m": gap,
-                                            "fold_rad": fold})}
+                                            "fold_rad": fold, "pivot_m": pivot})}
     down_low = rows["lower ground, wave lowers"]       # samples 0, 1, 2 (dh = 0 counts as lower)
     assert (down_low["samples"], down_low["share"]) == (3, 3 / 8)
     assert down_low["contact"] == pytest.approx(1 / 3)
     assert down_low["lost_in_air"] == pytest.approx(1 / 2)     # sample 1 in the air, sample 2 at 1 mm
     assert down_low["lost_folded"] == pytest.approx(1 / 2)     # sample 2 folded (0.3 rad > 10 deg)
     assert down_low["kept_folded"] == 0.0
+    assert down_low["pivot_m"] == pytest.approx(0.08)           # (0.07 + 0.08 + 0.09) / 3
+    assert rows["higher ground, wave lifts"]["pivot_m"] == pytest.approx(0.07)
     assert rows["lower ground, wave lifts"]["contact"] == 1.0   # sample 3
     assert math.isnan(rows["lower ground, wave lifts"]["lost_in_air"])
     up_low = rows["higher ground, wave lowers"]        # sample 4: lost in the air
@@ -45,6 +48,14 @@ def test_physics_truth_standing_on_flat_ground():
     assert np.all(truth["knee_fold_rad"] < math.radians(5))
     # the robot's weight stands on its toes and belly: the toes carry a share of it, none pulls
     assert np.all(truth["load_n"] >= 0.0) and truth["load_n"].sum() > 1.0
+    # each module's leg pivot d_l = 6 cm behind its joint (joints every 12 cm from the head's x = 0),
+    # both legs of a module on one pivot, all at one height: the legs' stance plane (derive) or up
+    # to h_l = 2 cm above it, where standing toes held near their stops by friction put it
+    pivot = truth["pivot_m"]
+    assert pivot[:4, 0] == pytest.approx([-0.06, -0.18, -0.30, -0.42], abs=0.002)
+    assert np.array_equal(pivot[:4], pivot[4:])
+    assert np.ptp(pivot[:, 2]) < 0.001
+    assert sim.geometry.pivot_height_m <= pivot[0, 2] <= sim.geometry.pivot_height_m + 0.02 + 0.001
     left_y = truth["toe_m"][:4, 1]
     assert np.all(left_y > 0) and np.all(truth["toe_m"][4:, 1] < 0)   # L1..L4 on the left (+y)
 

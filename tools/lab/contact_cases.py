@@ -10,7 +10,10 @@ contact in the case it does not help. This module measures the same split in a w
 of the physics simulator, which knows each toe's ground and the wave's sign, so a
 disagreement between the model and the simulator can be pinned to one case and one
 cause: a toe that does not reach its ground (`air`: more than `AIR_GAP_M` above it) or
-one that touches it with less load than the sensor's threshold (`light`).
+one that touches it with less load than the sensor's threshold (`light`). The height of
+the leg's pivot above the same reference shows whether the wave lowers a module at all
+(Model 2 assumes it does by d_l sin theta_v; polypod.lab.chain says how much the chain's
+own shape takes back).
 
 The reference of a leg is the mean ground height under the toes of its own module and
 its neighbours (the local plane the chain carries the module at), so Delta H is the
@@ -35,7 +38,8 @@ def case_name(ground: str, lowers: bool) -> str:
 
 def record(board, terrain, seed: int, a_v_deg: float, cycles: float, params=None) -> dict[str, np.ndarray]:
     """Walk the physics simulator open loop at A_v and keep every leg's ideal-stance samples:
-    arrays `dh_m`, `lowers`, `contact`, `gap_m`, `fold_rad` (one entry per leg and tick).
+    arrays `dh_m`, `lowers`, `contact`, `gap_m`, `fold_rad`, `pivot_m` (the leg pivot's height
+    above the leg's reference) (one entry per leg and tick).
     `terrain`: a spec ("rugose:0.32") or a `polypod.sim.terrain.Terrain`."""
     from polypod.firmware.controllers import make_controller
     from polypod.firmware.gait import Gait
@@ -49,7 +53,7 @@ def record(board, terrain, seed: int, a_v_deg: float, cycles: float, params=None
     gait = Gait(board)
     n = board.modules
     neighbours = [[k for k in (i - 1, i, i + 1) if 0 <= k < n] for i in range(n)]
-    out: dict[str, list] = {k: [] for k in ("dh_m", "lowers", "contact", "gap_m", "fold_rad")}
+    out: dict[str, list] = {k: [] for k in ("dh_m", "lowers", "contact", "gap_m", "fold_rad", "pivot_m")}
 
     def probe(t_s, stance, reading, goals):
         if not any(stance):
@@ -67,6 +71,7 @@ def record(board, terrain, seed: int, a_v_deg: float, cycles: float, params=None
                 out["contact"].append(reading.states[leg] == CONTACT)
                 out["gap_m"].append(toe[leg, 2] - truth["toe_radius_m"] - ground[leg])
                 out["fold_rad"].append(truth["knee_fold_rad"][leg])
+                out["pivot_m"].append(truth["pivot_m"][leg, 2] - ref)
 
     log = logging.getLogger("polypod.contact_cases")
     log.setLevel(logging.ERROR)
@@ -79,9 +84,11 @@ def classify(samples: dict[str, np.ndarray]) -> list[dict]:
     """One row per case, then one for all samples together: the case's share of the stance
     samples, the contact fraction in it (for all samples: the walk's gamma, pooled), and
     of its samples without contact the share in the air (toe above `AIR_GAP_M`) and the
-    share with the knee folded; with contact, the share folded."""
+    share with the knee folded; with contact, the share folded; the mean pivot height above
+    the reference (`pivot_m`, NaN when the samples have none)."""
     dh, lowers, contact = samples["dh_m"], samples["lowers"].astype(bool), samples["contact"].astype(bool)
     air, folded = samples["gap_m"] > AIR_GAP_M, samples["fold_rad"] > FOLDED_RAD
+    pivot = samples.get("pivot_m")
     total = len(dh)
     selections = [(case_name(ground, low), ((dh <= 0.0) if ground == "lower" else (dh > 0.0)) & (lowers == low))
                   for ground, low in CASES] + [("all stance samples", np.ones(total, dtype=bool))]
@@ -90,7 +97,8 @@ def classify(samples: dict[str, np.ndarray]) -> list[dict]:
         lost, kept = sel & ~contact, sel & contact
         rows.append({"case": name, "samples": int(sel.sum()), "share": float(sel.sum() / total) if total else math.nan,
                      "contact": _frac(kept, sel), "lost_in_air": _frac(lost & air, lost),
-                     "lost_folded": _frac(lost & folded, lost), "kept_folded": _frac(kept & folded, kept)})
+                     "lost_folded": _frac(lost & folded, lost), "kept_folded": _frac(kept & folded, kept),
+                     "pivot_m": float(pivot[sel].mean()) if pivot is not None and sel.any() else math.nan})
     return rows
 
 
@@ -128,4 +136,7 @@ def table(st: dict[float, list[dict]]) -> list[str]:
         row = f"{st[next(iter(st))][k]['case']:30s}" + "".join(f"{st[a][k]['contact']:12.3f}" for a in st)
         row += "   " + "  ".join(f"{st[a][k]['lost_in_air']:.2f}/{st[a][k]['lost_folded']:.2f}" for a in st)
         lines.append(row)
+    lines.append(f"{'leg pivot above the ground nearby, mm':30s}")
+    for k in range(len(CASES) + 1):
+        lines.append(f"{'  ' + st[next(iter(st))][k]['case']:30s}" + "".join(f"{1000 * st[a][k]['pivot_m']:12.1f}" for a in st))
     return lines

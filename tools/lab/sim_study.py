@@ -146,16 +146,27 @@ def tables(st: dict) -> list[str]:
 
 def _cases(args, a_vs) -> int:
     """`--cases TERRAIN`: stance contact in Model 2's four cases at each A_v (polypod.lab.contact_cases)."""
+    import math
+
+    from polypod import boards
+    from polypod.lab.chain import lowering_m
     from polypod.lab.contact_cases import study as cases_study, table
     from polypod.lab.trials import default_executor
+    board = boards.load_board(args.board, args.set)       # a bad --set fails here, before any walking
     executor = default_executor(args.workers)
     try:
-        st = cases_study(args.board, args.cases, args.seeds, a_vs, args.cycles, executor=executor)
+        st = cases_study(args.board, args.cases, args.seeds, a_vs, args.cycles, overrides=tuple(args.set),
+                         executor=executor)
     finally:
         if executor is not None:
             executor.shutdown()
-    print(f"# {args.board} on {args.cases}, open loop, {args.seeds} seeds x {args.cycles:g} cycles: stance samples "
-          f"by ground (lower/higher than the legs nearby stand on) and by the wave (lowering/lifting the leg)")
+    a = math.radians(max(a_vs))
+    print(f"# {args.board}{''.join(' --set ' + s for s in args.set)} on {args.cases}, open loop, {args.seeds} seeds x "
+          f"{args.cycles:g} cycles: stance samples by ground (lower/higher than the legs nearby stand on) and by the "
+          f"wave (lowering/lifting the leg)")
+    print(f"# chain geometry (polypod.lab.chain): a joint bent down by {max(a_vs):g} deg lowers its module's pivot "
+          f"{1000 * lowering_m(board, a):+.1f} mm (negative: raises it); Model 2 reads d_l sin(theta_v) = "
+          f"{1000 * board.geometry.d_l_m * math.sin(a):+.1f} mm")
     for line in table(st):
         print(line)
     return 0
@@ -175,6 +186,10 @@ def handler(args) -> int:
     a_vs = tuple(float(x) for x in args.a_v.split(",")) if args.a_v else A_V_DEG
     if args.cases:
         return _cases(args, a_vs)
+    if args.set:
+        print("polypod: error: sim-study --set applies to --cases only; the study varies the board itself",
+              file=sys.stderr)
+        return 2
     st = study(args.board, args.seeds, args.cycles, a_vs, args.workers, not args.quiet, args.scheduler, args.results)
     for line in tables(st):
         print(line)
@@ -198,6 +213,8 @@ def register(subparsers) -> None:
     p.add_argument("--cases", metavar="TERRAIN", default="",
                    help="instead of the study: where contact is lost on TERRAIN (e.g. rugose:0.32), stance samples "
                         "split into Model 2's four cases (ground lower/higher x wave lowering/lifting) at each A_v")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="with --cases: override a board value, e.g. --set gait.xi=1.5 (validated like the file)")
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
     from polypod.lab.runner import add_options
     add_options(p)

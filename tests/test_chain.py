@@ -1,0 +1,35 @@
+"""The chain's own shape under the vertical wave (polypod.lab.chain), by hand."""
+import math
+
+import numpy as np
+import pytest
+
+from polypod.boards import load_board
+from polypod.lab.chain import lowering_m, pivot_heights_m
+
+
+def test_four_modules_bent_alternately_by_hand():
+    # theta = (c, -c, c, -c): module pitches (c, 0, c, 0); joints at 0, -s sin c, -s sin c, -2 s sin c
+    s, c = 0.12, 0.3
+    u = -s * math.sin(c)
+    # pivot half a segment back: -sin c (s/2, s, 3s/2, 2s), a straight line: no module stands out
+    z = pivot_heights_m(4, s, s / 2, np.array([c, -c, c, -c]))
+    assert z == pytest.approx(np.zeros(4), abs=1e-12)
+    # a quarter back: u (1/4, 1, 5/4, 2) about its fitted line u (0.3, 0.85, 1.4, 1.95) is
+    # u (-0.05, +0.15, -0.15, +0.05): the joints bent down (1 and 3) carry their modules HIGHER
+    # (u < 0), the ones bent up lower, the reverse of Model 2's local reading
+    z = pivot_heights_m(4, s, s / 4, np.array([c, -c, c, -c]))
+    assert z == pytest.approx(u * np.array([-0.05, 0.15, -0.15, 0.05]), abs=1e-12)
+
+
+def test_lowering_of_the_shipped_boards():
+    a = math.radians(20)
+    # centipede8: 4 modules, xi 1, pivot half a segment back: the alternating case above
+    assert lowering_m(load_board("centipede8"), a) == pytest.approx(0.0, abs=1e-9)
+    # centipede12: the chain takes back all of Model 2's 2 cm and a little more
+    b12 = load_board("centipede12")
+    assert b12.geometry.d_l_m * math.sin(a) == pytest.approx(0.0205, abs=1e-4)
+    assert -0.005 < lowering_m(b12, a) < 0.0
+    # a pivot far back on 1.5 waves: the wave lowers the module, though far less than Model 2 says
+    far = load_board("centipede12", ["gait.xi=1.5", "geometry.d_l_m=0.10"])
+    assert 0.003 < lowering_m(far, a) < 0.5 * 0.10 * math.sin(a)
