@@ -35,16 +35,20 @@ Vertical model, per module (the paper's local picture, section "Vertical body mo
 mitigates environmental disturbance"). Module i is carried by the rest of the chain
 at a plane c_i: the mean ground height under the lowered toes (rise below h_l) of
 modules i-1, i, i+1 (the body is stiff over a module length; its footholds hold it).
-The module pitches about its front joint, which stays on that plane, by its own
-body_pitch (positive lowers the pivot by d_l sin theta; pitches do not compound
-along the chain in this local model, as in the paper's h_r). Its own weight W can
+The pitches compound along the chain: `polypod.sim.chain` gives each leg pivot's
+height z_i and each module's pitch theta_i about the line the rigid chain rests on
+(least squares), and module i's pivot stands z_i above (drop_i = -z_i below) its
+plane. (The paper's h_r instead pitches the module about a front joint held on the
+plane, lowering the pivot by d_l sin theta_v; the chain's shape takes most of that
+back, and a joint bent down can even raise its module: README, "Where the paper's
+gain comes from".) Its own weight W can
 sag it by y below the plane against the chain, which holds all of W at y =
 chain_sag_ratio x h_l (ratio 1: a toe reaches the board's h_l below its plane; more
-stands for the rest of the body lowering too, as the physics simulator's whole chain
-does). At zero sag a lowered toe at its stop stands at
-    z_toe = c_i - d_l sin theta + h_l2 (1 - cos theta) + rise(p)
-and the belly's lowest point (under the pivots) at c_i + belly_clearance - d_l sin
-theta. A support touches once the module has sagged to y_k = z_k - ground_k. The
+would stand for the rest of the body lowering too, which the chain's shape now gives:
+identified on flat ground, the ratio stays 1). At zero sag a lowered toe at its stop stands at
+    z_toe = c_i - drop_i + h_l2 (1 - cos theta_i) + rise(p)
+and the belly's lowest point (under the pivots) at c_i + belly_clearance - drop_i.
+A support touches once the module has sagged to y_k = z_k - ground_k. The
 belly is rigid: ground above it lifts the module (y < 0). A toe whose ground is
 above its stop is first taken up by the tilt of its lower link as the leg retracts
 over the planted toe, dh'(D_s) with D_s the retraction since touch-down (the paper's
@@ -75,9 +79,9 @@ Sensors: per leg, MPR121-like counts from the toe load (`polypod.sim.counts`), t
 
 Limits (what this model cannot show): no collisions with block faces (toes and
 bellies meet the terrain only from above), no module roll, no momentum (a robot
-high-centred on a block with legs too short to reach stays there), pitch that does
-not compound along the chain, and the paper's h_r = d_l sin + h_l cos replaced by
-the geometry above (sag h_l plus d_l sin theta - h_l2 (1 - cos theta)).
+high-centred on a block with legs too short to reach stays there), and a chain
+whose shape is placed on a least-squares line, not on its own footholds (the
+footholds then set each module's plane and sag).
 """
 from __future__ import annotations
 
@@ -88,6 +92,7 @@ from pathlib import Path
 
 from polypod.boards.servos import MODELS
 from polypod.hal.interfaces import ContactReading, Hal, HalFault, contact_state
+from polypod.sim.chain import pivot_offsets_m
 from polypod.sim.clock import VirtualClock
 from polypod.sim.counts import TOE_SENSOR, ToeCounts
 from polypod.sim.terrain import Terrain, make_terrain
@@ -467,12 +472,12 @@ class KinematicSim(Hal):
                 m = k if k < n else k - n
                 tot[m] += ground[k]
                 cnt[m] += 1
+        shape, pitch = pivot_offsets_m(self._s, dl, pres[1::4])    # the chain's own shape
         for i in range(n):
             lo, hi = (i - nb if i > nb else 0), (i + nb + 1 if i + nb + 1 < n else n)
             c = sum(cnt[lo:hi])
             plane = sum(tot[lo:hi]) / c if c else sum(ground[2 * n + lo:2 * n + hi]) / (hi - lo)
-            th = pres[4 * i + 1]
-            drop = dl * sin(th)
+            th, drop = pitch[i], -shape[i]
             toe0 = plane - drop + h2 * (1.0 - cos(th))
             y_belly = plane + clear - drop - ground[2 * n + i]
             y_ref = y_belly if y_belly < 0.0 else 0.0        # a high block under the belly lifts it

@@ -1,11 +1,10 @@
 """The chain's own shape under the vertical wave (polypod.lab.chain), by hand."""
 import math
 
-import numpy as np
 import pytest
 
 from polypod.boards import load_board
-from polypod.lab.chain import lowering_m, pivot_heights_m
+from polypod.sim.chain import lowering_m, pivot_offsets_m
 
 
 def test_four_modules_bent_alternately_by_hand():
@@ -13,13 +12,17 @@ def test_four_modules_bent_alternately_by_hand():
     s, c = 0.12, 0.3
     u = -s * math.sin(c)
     # pivot half a segment back: -sin c (s/2, s, 3s/2, 2s), a straight line: no module stands out
-    z = pivot_heights_m(4, s, s / 2, np.array([c, -c, c, -c]))
-    assert z == pytest.approx(np.zeros(4), abs=1e-12)
+    z, pitch = pivot_offsets_m(s, s / 2, [c, -c, c, -c])
+    assert z == pytest.approx([0.0] * 4, abs=1e-12)
+    # the pivots' line falls s sin(c) / 2 a module: a rear-down pitch atan(sin(c) / 2) that
+    # the modules' own pitches (c, 0, c, 0) are measured from
+    line = math.atan(math.sin(c) / 2)
+    assert pitch == pytest.approx([c - line, -line, c - line, -line], abs=1e-12)
     # a quarter back: u (1/4, 1, 5/4, 2) about its fitted line u (0.3, 0.85, 1.4, 1.95) is
     # u (-0.05, +0.15, -0.15, +0.05): the joints bent down (1 and 3) carry their modules HIGHER
     # (u < 0), the ones bent up lower, the reverse of Model 2's local reading
-    z = pivot_heights_m(4, s, s / 4, np.array([c, -c, c, -c]))
-    assert z == pytest.approx(u * np.array([-0.05, 0.15, -0.15, 0.05]), abs=1e-12)
+    z, _ = pivot_offsets_m(s, s / 4, [c, -c, c, -c])
+    assert z == pytest.approx([u * f for f in (-0.05, 0.15, -0.15, 0.05)], abs=1e-12)
 
 
 def test_lowering_of_the_shipped_boards():

@@ -48,9 +48,12 @@ def test_sample_study_on_a_dask_cluster_then_identify_from_its_rows(tmp_path, ca
 
 
 def test_identify_recovers_a_hidden_robot(tmp_path, capsys):
+    # centipede12: on centipede8 (4 modules, xi 1, pivots half a segment back) the chain's
+    # shape leaves every pivot on its line, so the kinematic wave moves no toe and the
+    # vertical phase cannot be told apart (polypod.sim.chain)
     space_file = tmp_path / "space.toml"
     space_file.write_text(
-        '[space]\nboard = "centipede8"\n'
+        '[space]\nboard = "centipede12"\n'
         '[param.h_l_m]\nlo = 0.005\nhi = 0.03\nlands = "board:geometry.h_l_m"\nsource = "the test\'s own range"\n'
         '[param.vertical_phase_deg]\nlo = -180.0\nhi = 180.0\nlands = "board:gait.vertical_phase_deg"\n'
         'source = "the test\'s own range"\n')
@@ -70,7 +73,7 @@ def test_identify_recovers_a_hidden_robot(tmp_path, capsys):
     targets.write_text(identify.format_targets(observed, "observations of a hidden robot"))
     assert len(identify.load_targets(targets)) == len(observed) == 2 * (2 + 2 + 1) + 1
 
-    assert main(["identify", str(targets), "--space", str(space_file), "--board", "centipede8", "--sample", "6",
+    assert main(["identify", str(targets), "--space", str(space_file), "--board", "centipede12", "--sample", "6",
                  "--seed", "1", "--seeds", "2", "--cycles", "1", "--sim", "kinematic", "--rounds", "0",
                  "--workers", "1", "--out", str(tmp_path / "id")]) == 0
     capsys.readouterr()

@@ -19,7 +19,7 @@ W_N = (0.30 + 2 * 0.02) * 9.81          # module + two legs, board masses: 3.335
 HAND_SET = KinematicParams(knee_hold_fraction=1.0, chain_sag_ratio=1.0, toe_deflection_m=0.001,
                            fold_force_fraction=0.15, belly_deflection_m=0.0005)
 # the identified defaults these tests' hand computations use (sim_hal/kinematic_identified.toml)
-IDENTIFIED = dict(knee_hold_fraction=3.0, chain_sag_ratio=4.0, toe_deflection_m=0.016,
+IDENTIFIED = dict(knee_hold_fraction=2.0, chain_sag_ratio=1.0, toe_deflection_m=0.008,
                   fold_force_fraction=0.15, belly_deflection_m=0.0005)
 DEG = math.pi / 180.0
 YAW, PITCH, LEG_YAW, LIFT = range(4)    # role offsets: joint index 4 (i - 1) + role
@@ -139,12 +139,12 @@ def test_the_defaults_are_the_identified_constants():
 def test_standing_on_flat_ground_every_toe_carries_half_a_module():
     sim = KinematicSim(BOARD)
     truth, reading = sim.truth(), sim.contacts.read()
-    # W = k_c y + 2 k_t y with k_c = W / (4 x 2 cm), k_t = W / 1.6 cm: each toe k_t y = W / 2.2
-    assert truth.toe_load_n == pytest.approx([W_N / 2.2] * 12)
+    # W = k_c y + 2 k_t y with k_c = W / (1 x 2 cm), k_t = W / 0.8 cm: each toe k_t y = W / 2.4
+    assert truth.toe_load_n == pytest.approx([W_N / 2.4] * 12)
     assert truth.belly_load_n == (0.0,) * 6
     assert reading.states == [CONTACT] * 12
-    # counts: 220 - 217 x load / (W / 2) = 22.7, plus noise of 1.5 counts
-    assert all(14 <= c <= 32 for c in reading.counts)
+    # counts: 220 - 217 x load / (W / 2) = 39.2, plus noise of 1.5 counts
+    assert all(31 <= c <= 48 for c in reading.counts)
 
 
 def test_standing_with_the_hand_set_constants_every_toe_carries_half_a_module():
@@ -162,10 +162,10 @@ def test_lift_motor_raises_the_left_leg_positive_and_the_right_negative(lift_deg
     settle(sim, goals_with(leg_lift_1=lift_deg), seconds=0.5)
     truth, reading = sim.truth(), sim.contacts.read()
     # toe rises h_l1 sin 60 + h_l2 (1 - cos 60) = 6.147 cm; the module sags W / (k_c + k_t),
-    # k_c = W / 8 cm and k_t = W / 1.6 cm: 1 / 75 m
-    assert truth.toe_m[up][2] == pytest.approx(0.0614711 - 1.0 / 75.0, abs=1e-6)
+    # k_c = W / 2 cm and k_t = W / 0.8 cm: 1 / 175 m
+    assert truth.toe_m[up][2] == pytest.approx(0.0614711 - 1.0 / 175.0, abs=1e-6)
     assert not truth.toe_touching[up] and truth.toe_load_n[up] == 0.0
-    assert truth.toe_load_n[down] == pytest.approx(W_N * 62.5 / 75.0)
+    assert truth.toe_load_n[down] == pytest.approx(W_N * 125.0 / 175.0)
     assert reading.states[up] == NO_CONTACT and reading.counts[up] > 200
     assert reading.states[down] == CONTACT
     # a lifted leg also reaches out: h_l1 cos 60 + h_l2 sin 60 beyond the 6 cm pivot
@@ -173,61 +173,80 @@ def test_lift_motor_raises_the_left_leg_positive_and_the_right_negative(lift_deg
     assert head_frame(sim, truth.toe_m[up])[1] == pytest.approx(side * (0.06 + 0.0614711), abs=1e-6)
 
 
-def test_pitching_up_lowers_the_module_until_its_standing_toe_stands():
+def test_a_joint_bent_down_raises_the_module_in_front_of_it():
+    """The chain's own shape (polypod.sim.chain): joints 2 and 3 bent +20 and -20 deg put
+    module 2 pitched down and modules 3-6 level, s sin 20 lower. The pivots, in units of
+    -sin 20: 0, d_l, s, s, s, s = 0, 0.06, 0.12, 0.12, 0.12, 0.12; their least-squares line
+    0.09 + 0.0222857 (i - 2.5) leaves module 1's pivot 0.0342857 sin 20 = 1.1726 cm ABOVE
+    the line the chain rests on (Model 2 would have module 2 reach down d_l sin 20 = 2.05
+    cm instead), its toes another h_l2 (1 - cos 0.0634) = 0.009 cm up by the line's tilt
+    (atan(0.0222857 sin 20 / s)): 1.1817 cm in all."""
     sim = KinematicSim(BOARD)
-    settle(sim, goals_with(leg_lift_1=60.0, body_pitch_1=-20.0))
+    settle(sim, goals_with(body_pitch_2=20.0, body_pitch_3=-20.0))
     truth = sim.truth()
-    # R1 at zero sag 2.323 cm up; the chain lets the module down to 4 h_l = 8 cm, so it
-    # sinks until R1 stands: W = k_c y + k_t (y - 2.3235 cm) with k_c = W / 8 cm, k_t = W / 1.6 cm
-    assert truth.sag_m[0] == pytest.approx((1.0 + 62.5 * 0.0232348) / 75.0, abs=1e-6)
-    assert truth.toe_load_n[6] == pytest.approx(62.5 * ((1.0 + 62.5 * 0.0232348) / 75.0 - 0.0232348) * W_N, rel=1e-4)
+    # both toes of module 1 then stand once it sags: W = k_c y + 2 k_t (y - 1.1817 cm)
+    # with k_c = W / 2 cm, k_t = W / 0.8 cm: y = (1 + 250 x 0.011817) / 300
+    assert truth.sag_m[0] == pytest.approx((1.0 + 250 * 0.0118170) / 300.0, abs=2e-7)
+    assert truth.toe_load_n[0] == pytest.approx(125 * ((1.0 + 250 * 0.011817) / 300.0 - 0.011817) * W_N, rel=2e-3)
+    assert truth.toe_load_n[0] < W_N / 2.4 < truth.toe_load_n[2]     # module 3 carries more than flat
+
+
+# The support mechanisms, on a hand-built block or hole under R1 (the only toe of module 1
+# down, L1 lifted): module 1's plane is the mean ground under R1, L2 and R2, so R1's ground
+# lies 2/3 of the block's height from it.
+def _r1_on(height_m, params=None):
+    from test_physics import Blocks     # the tests' hand-built terrain (pytest puts tests/ on the path)
+    sim = KinematicSim(BOARD, terrain=Blocks({(-1, -2): height_m}), params=params)   # R1's toe at (-0.06, -0.105)
+    settle(sim, goals_with(leg_lift_1=60.0))
+    return sim, sim.truth()
+
+
+def test_over_a_hole_the_module_sinks_until_its_standing_toe_stands():
+    sim, truth = _r1_on(-0.0225)
+    # R1's ground 1.5 cm below the plane, within the 2 cm the chain lets the module down:
+    # W = k_c y + k_t (y - 1.5 cm) with k_c = W / 2 cm, k_t = W / 0.8 cm
+    assert truth.sag_m[0] == pytest.approx((1.0 + 125 * 0.015) / 175.0, abs=1e-7)
+    assert truth.toe_load_n[6] == pytest.approx(125 * ((1.0 + 125 * 0.015) / 175.0 - 0.015) * W_N, rel=1e-4)
     assert truth.toe_touching[6] and truth.belly_load_n[0] == 0.0
-    assert sim.contacts.read().states[6] == CONTACT
+    # a light touch (0.18 W): counts 220 - 217 x 0.357 = 143, above the threshold
+    assert sim.contacts.read().states[6] == NO_CONTACT
 
 
-def test_pitching_up_with_the_hand_set_chain_lifts_the_standing_toe_off_the_ground():
-    sim = KinematicSim(BOARD, params=HAND_SET)
-    settle(sim, goals_with(leg_lift_1=60.0, body_pitch_1=-20.0))
-    truth = sim.truth()
-    # R1 at zero sag: d_l sin 20 + h_l2 (1 - cos 20) = 2.323 cm up, more than the 2 cm
-    # the module can sag: it hangs on the chain at 2 cm, toe 0.323 cm above the ground
+def test_over_a_deeper_hole_the_module_hangs_on_the_chain_and_its_toe_in_the_air():
+    sim, truth = _r1_on(-0.0375)
+    # R1's ground 2.5 cm below the plane: the module hangs at 2 cm, the toe 0.5 cm above its ground
     assert truth.sag_m[0] == pytest.approx(0.02)
-    assert truth.toe_m[6][2] == pytest.approx(0.0032348, abs=1e-6)
+    assert truth.toe_m[6][2] == pytest.approx(-0.0375 + 0.005, abs=1e-7)
     assert not truth.toe_touching[6]
     assert sim.contacts.read().states[6] == NO_CONTACT
 
 
-def test_pitching_down_the_identified_knee_holds_and_its_toe_lifts_the_module():
-    sim = KinematicSim(BOARD)
-    settle(sim, goals_with(leg_lift_1=60.0, body_pitch_1=20.0))
-    truth = sim.truth()
-    # R1 would sit 1.781 cm below the ground: W = k_c y + k_t (y + 1.781 cm) gives
-    # y = -0.151 cm and a toe load of 1.019 W, below the 3 W the knee holds
+def test_on_a_block_the_identified_knee_holds_and_its_toe_lifts_the_module():
+    sim, truth = _r1_on(0.0267114)
+    # R1's ground 1.781 cm above the plane: W = k_c y + k_t (y + 1.781 cm) gives
+    # y = -0.701 cm and a toe load of 1.350 W, below the 2 W the knee holds
     assert not truth.toe_folded[6] and truth.toe_touching[6]
-    assert truth.sag_m[0] == pytest.approx((1.0 - 62.5 * 0.0178076) / 75.0, abs=1e-6)
-    assert truth.toe_load_n[6] == pytest.approx(1.01883 * W_N, rel=1e-4)
+    assert truth.sag_m[0] == pytest.approx((1.0 - 125 * 0.0178076) / 175.0, abs=1e-6)
+    assert truth.toe_load_n[6] == pytest.approx(1.35027 * W_N, rel=1e-4)
     assert truth.belly_load_n[0] == 0.0
     assert sim.contacts.read().states[6] == CONTACT
 
 
-def test_pitching_down_folds_the_hand_set_knee_which_reads_as_a_light_touch():
-    sim = KinematicSim(BOARD, params=HAND_SET)
-    settle(sim, goals_with(leg_lift_1=60.0, body_pitch_1=20.0))
-    truth, reading = sim.truth(), sim.contacts.read()
-    # R1 would sit 1.781 cm below the ground: to stand it must carry 1.8 W > W: it folds
-    # and leans with 0.15 W; the module sinks onto its belly (1.448 cm above the plane)
+def test_on_a_block_the_hand_set_knee_folds_which_reads_as_a_light_touch():
+    sim, truth = _r1_on(0.0267114, HAND_SET)
+    reading = sim.contacts.read()
+    # to stand R1 would carry 1.8 W > W: it folds and leans with 0.15 W; the module hangs on
+    # the chain with the rest, 0.85 W: 0.85 x 2 cm (its belly 4.4 cm up does not reach)
     assert truth.toe_folded[6] and truth.toe_touching[6]
     assert truth.toe_load_n[6] == pytest.approx(0.15 * W_N)
-    assert truth.sag_m[0] == pytest.approx((0.85 + 2000 * 0.0144788) / 2050, abs=1e-6)
-    assert truth.belly_load_n[0] > 0.0
+    assert truth.sag_m[0] == pytest.approx(0.017, abs=1e-7)
+    assert truth.belly_load_n[0] == 0.0
     # counts 220 - 217 x 0.3 = 155: between grounded and suspended, above the threshold
     assert 140 < reading.counts[6] < 170 and reading.states[6] == NO_CONTACT
 
 
 def test_rigid_legs_lift_the_module_instead_of_folding():
-    sim = KinematicSim(BOARD, params=HAND_SET.rigid_legs())
-    settle(sim, goals_with(leg_lift_1=60.0, body_pitch_1=20.0))
-    truth = sim.truth()
+    sim, truth = _r1_on(0.0267114, HAND_SET.rigid_legs())
     # the toe holds: W = k_c y + k_t (y + 1.781 cm) gives y = -1.601 cm, toe load 1.8 W
     assert not truth.toe_folded[6]
     assert truth.sag_m[0] == pytest.approx((1.0 - 17.8076) / 1050.0, abs=1e-6)
@@ -306,10 +325,9 @@ def test_flat_ground_without_vertical_wave_keeps_contact_and_walks_steadily_forw
 
 
 def test_vertical_wave_keeps_flat_ground_contact_to_20_deg_and_lowers_it_at_50():
-    # identified constants: the chain lets a module down 4 h_l = 8 cm, more than the 2.9 cm
-    # d_l sin 20 + h_l2 (1 - cos 20) a 20 deg pitch raises a toe; at 50 deg about a quarter of
-    # the stance samples are toes touching too lightly to read as contact (the belly or the
-    # chain carries their module) and a few are toes off the ground
+    # identified constants: at 20 deg the chain's own shape moves a pivot by less than the
+    # 2 cm its module can sag, so every standing toe still stands (measured gamma 0.95, as at
+    # 0); at 50 deg the crests of the body's wave lift their toes off (0.59)
     flat = walk("flat")[0]
     assert walk("flat", a_v_deg=20.0)[0] >= flat - 0.02
     assert walk("flat", a_v_deg=50.0)[0] < flat - 0.2

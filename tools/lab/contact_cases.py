@@ -12,7 +12,7 @@ disagreement between the model and the simulator can be pinned to one case and o
 cause: a toe that does not reach its ground (`air`: more than `AIR_GAP_M` above it) or
 one that touches it with less load than the sensor's threshold (`light`). The height of
 the leg's pivot above the same reference shows whether the wave lowers a module at all
-(Model 2 assumes it does by d_l sin theta_v; polypod.lab.chain says how much the chain's
+(Model 2 assumes it does by d_l sin theta_v; polypod.sim.chain says how much the chain's
 own shape takes back).
 
 The reference of a leg is the mean ground height under the toes of its own module and

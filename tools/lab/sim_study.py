@@ -149,7 +149,7 @@ def _cases(args, a_vs) -> int:
     import math
 
     from polypod import boards
-    from polypod.lab.chain import lowering_m
+    from polypod.sim.chain import lowering_m
     from polypod.lab.contact_cases import study as cases_study, table
     from polypod.lab.trials import default_executor
     board = boards.load_board(args.board, args.set)       # a bad --set fails here, before any walking
@@ -164,7 +164,7 @@ def _cases(args, a_vs) -> int:
     print(f"# {args.board}{''.join(' --set ' + s for s in args.set)} on {args.cases}, open loop, {args.seeds} seeds x "
           f"{args.cycles:g} cycles: stance samples by ground (lower/higher than the legs nearby stand on) and by the "
           f"wave (lowering/lifting the leg)")
-    print(f"# chain geometry (polypod.lab.chain): a joint bent down by {max(a_vs):g} deg lowers its module's pivot "
+    print(f"# chain geometry (polypod.sim.chain): a joint bent down by {max(a_vs):g} deg lowers its module's pivot "
           f"{1000 * lowering_m(board, a):+.1f} mm (negative: raises it); Model 2 reads d_l sin(theta_v) = "
           f"{1000 * board.geometry.d_l_m * math.sin(a):+.1f} mm")
     for line in table(st):
