@@ -36,3 +36,27 @@ def test_lowering_of_the_shipped_boards():
     # a pivot far back on 1.5 waves: the wave lowers the module, though far less than Model 2 says
     far = load_board("centipede12", ["gait.xi=1.5", "geometry.d_l_m=0.10"])
     assert 0.003 < lowering_m(far, a) < 0.5 * 0.10 * math.sin(a)
+
+
+def test_a_pivot_three_quarters_back_on_four_modules_by_hand():
+    # theta = (c, -c, c, -c) with d_l = 9 of s = 12 cm: pivots -sin c (0.09, 0.12, 0.21, 0.24)
+    # about their line -sin c (0.084, 0.138, 0.192, 0.246) are -sin c (+0.006, -0.018, +0.018,
+    # -0.006): theta . z = -0.048 c sin c over theta . theta = 4 c^2, a slope of -0.012 sin c / c;
+    # over a cycle (c = a cos phi) sin c / c averages to 1 - a^2 / 8 in the slope's weights
+    a = math.radians(20)
+    b8 = load_board("centipede8", ["geometry.d_l_m=0.09"])
+    assert lowering_m(b8, a) == pytest.approx(0.012 * a * (1 - a * a / 8), abs=2e-6)   # 4.125 mm
+
+
+def test_the_cases_command_prints_the_chain_and_the_pivots(capsys):
+    from polypod.cli import main
+    assert main(["sim-study", "--cases", "rugose:0.32", "--board", "centipede8", "--seeds", "1", "--cycles", "0.5",
+                 "--a-v", "0,20", "--workers", "1", "--set", "geometry.d_l_m=0.09"]) == 0
+    out = capsys.readouterr().out
+    assert "--set geometry.d_l_m=0.09" in out
+    assert "lowers its module's pivot +4.1 mm" in out and "d_l sin(theta_v) = +30.8 mm" in out
+    pivots = out.split("leg pivot above the ground nearby, mm")[1].strip().splitlines()
+    assert len(pivots) == 5 and all(len(line.split()) >= 5 for line in pivots)
+    # every pivot stands between the belly-on-the-ground height and the leg's full reach
+    assert all(0.03 < float(v) / 1000 < 0.15 for line in pivots for v in line.split()[-2:])
+    assert main(["sim-study", "--set", "gait.xi=1.5"]) == 2           # --set belongs to --cases
