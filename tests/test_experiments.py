@@ -105,3 +105,40 @@ def test_an_experiment_on_the_physics_simulator(capsys):
         assert r["legs"] == 12 and r["controller"] == "feedback"
         assert all(finite(r[k]) for k in ("speed_blc_mean", "speed_blc_std", "gamma_mean"))
     assert rows[0]["a_v_deg_mean"] == 0.0          # K_p = 0: the plain gait
+
+
+def _identify_json(tmp_path, physics_params):
+    ranked = [{"robot": 7, "landings": {"board": "centipede12", "overrides": ["geometry.h_l_m=0.01"],
+                                        "physics_params": physics_params}},
+              {"robot": 3, "landings": {"board": "centipede12", "overrides": ["geometry.h_l_m=0.005",
+                                                                               "gait.vertical_phase_deg=90"],
+                                        "physics_params": {}}}]
+    path = tmp_path / "identify.json"
+    path.write_text(json.dumps({"ranked": ranked}))
+    return path
+
+
+def test_an_identified_robot_walks_every_experiment_with_its_overrides(tmp_path, capsys):
+    from polypod.lab.experiments import load_robot
+    from polypod.lab.trials import Trial, run_trial
+    path = _identify_json(tmp_path, {"toe_friction": 0.4})
+    assert load_robot(str(path), "physics") == (("geometry.h_l_m=0.01",), (("toe_friction", 0.4),))
+    assert load_robot(f"{path}:3", "kinematic") == (("geometry.h_l_m=0.005", "gait.vertical_phase_deg=90"), ())
+    # robot 3's design reaches the trials, on the 8-legged board too: its flat A_v 20 row is the
+    # trial walked by hand with those overrides
+    assert main(["experiment", "av-sweep", "--sim", "kinematic", "--robot", f"{path}:3", "--legs", "8",
+                 "--trials", "1", "--cycles", "1", "--json", "--quiet"]) == 0
+    rows = json.loads(capsys.readouterr().out)["rows"]
+    row = next(r for r in rows if r["terrain"] == "flat" and r["a_v_deg"] == 20)
+    by_hand = run_trial(Trial("centipede8", "rugose:0", 1, 1.0, "open:20", sim="kinematic",
+                              overrides=("geometry.h_l_m=0.005", "gait.vertical_phase_deg=90")))
+    plain = run_trial(Trial("centipede8", "rugose:0", 1, 1.0, "open:20", sim="kinematic"))
+    assert row["speed_blc_mean"] == by_hand.speed_blc != plain.speed_blc
+
+
+@pytest.mark.parametrize("spec, needs", [(":9", "no such robot"), ("", "add --sim physics")])
+def test_a_robot_that_cannot_walk_is_a_one_line_error(tmp_path, capsys, spec, needs):
+    path = _identify_json(tmp_path, {"toe_friction": 0.4})
+    assert main(["experiment", "feedback", "--sim", "kinematic", "--robot", f"{path}{spec}", "--quiet"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("polypod: error: --robot") and needs in err and "\n" not in err

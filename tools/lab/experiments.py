@@ -51,7 +51,8 @@ def cond(args, legs, terrain, controller, cycles, baseline=None, label=None, ove
               "controller": controller.split(":")[0], **swept}
     lab = label or "|".join(f"{k}={v}" for k, v in fields.items()) + f"|{controller}"
     trial = dict(board=BOARDS[legs], terrain=_terrain(args, terrain), cycles=args.cycles or cycles,
-                 controller=controller, sim=args.sim, overrides=tuple(overrides), rigid_legs=rigid_legs)
+                 controller=controller, sim=args.sim, overrides=args.robot_overrides + tuple(overrides),
+                 sim_params=args.robot_params, rigid_legs=rigid_legs)
     return Condition(fields, trial, baseline, lab)
 
 
@@ -234,7 +235,7 @@ def model_vs_sim(args):
                 conds.append(cond(args, legs, f"rugose:{rg:g}", f"open:{a}", 3, a_v_deg=a, r_g=rg))
     rows = measure(conds, args)
     for legs in _legs(args):
-        board = boards.load_board(BOARDS[legs])
+        board = boards.load_board(BOARDS[legs], args.robot_overrides)
         model = ContactModel(board)
         beta, pr, v_open_m_s = measured_slip(board, args.seed)
         k = k_from_geometry(board, v_open_m_s)
@@ -356,6 +357,9 @@ def register(sub) -> None:
                    help="first terrain seed, 0..2147483648; trial j uses seed + j")
     runner.add_options(p)
     p.add_argument("--terrain-file", default=None, metavar="CSV", help="run on a measured height grid instead")
+    p.add_argument("--robot", default=None, metavar="IDENTIFY_JSON[:N]",
+                   help="walk a robot of `polypod identify --out DIR` (DIR/identify.json: its best-ranked robot; "
+                        ":N robot N): its board overrides on each board and its physics parameters (--sim physics)")
     p.add_argument("--json", action="store_true", help="print one JSON object (conditions, trials, tables)")
     p.add_argument("--plot", default=None, metavar="PNG", help="also draw the results into this PNG file")
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
@@ -375,6 +379,7 @@ def experiment(args) -> int:
     from polypod.cli.common import refuse_overwrite
     refuse_overwrite({"--plot": args.plot}, {"terrain file": args.terrain_file})
     args.legs = args.legs or PAPER_LEGS.get(args.name, "8,12")
+    args.robot_overrides, args.robot_params = load_robot(args.robot, args.sim) if args.robot else ((), ())
     if any(x not in ("8", "12") for x in args.legs.split(",")):
         raise ValueError("--legs takes 8, 12 or 8,12")
     rows = EXPERIMENTS[args.name](args)
@@ -389,6 +394,29 @@ def experiment(args) -> int:
     if args.plot:
         print(f"plot written to {os.path.abspath(args.plot)}", file=sys.stderr if args.json else sys.stdout)
     return 0
+
+
+def load_robot(spec: str, sim: str) -> tuple[tuple[str, ...], tuple[tuple[str, float], ...]]:
+    """(board overrides, physics parameter changes) of a robot ranked in an identify.json
+    (`polypod identify --out DIR`): PATH takes its best-ranked robot, PATH:N robot N. The
+    overrides are the module's design, so they apply to the 8- and the 12-legged board alike."""
+    path, number = spec, None
+    head, sep, tail = spec.rpartition(":")
+    if sep and tail.isdigit():
+        path, number = head, int(tail)
+    try:
+        ranked = json.loads(open(path, encoding="utf-8").read())["ranked"]
+    except (OSError, ValueError, KeyError, TypeError) as e:
+        raise ValueError(f"--robot {path}: not an identify.json with ranked robots ({e}); "
+                         "give DIR/identify.json of `polypod identify --out DIR`") from None
+    entry = ranked[0] if number is None and ranked else next((r for r in ranked if r.get("robot") == number), None)
+    if entry is None:
+        raise ValueError(f"--robot {spec}: no such robot; {path} ranks robots "
+                         + ", ".join(str(r.get("robot")) for r in ranked))
+    land = entry["landings"]
+    if land["physics_params"] and sim != "physics":
+        raise ValueError(f"--robot {spec}: its simulator parameters are the physics simulator's; add --sim physics")
+    return tuple(land["overrides"]), tuple(sorted((k, float(v)) for k, v in land["physics_params"].items()))
 
 
 def _jsonable(r: dict) -> dict:
