@@ -67,6 +67,9 @@ def test_sigkill_keeps_every_completed_cycle(tmp_path, cli_env):
     assert summary is None                                   # it never got to write one
     assert header["board"] == "centipede12" and header["terrain"] == "flat"
     assert [c["cycle"] for c in cycles] == list(range(1, len(cycles) + 1))
-    assert len(cycles) >= max(printed) >= 3                  # every cycle it reported is on disk
+    # every cycle it reported is on disk; it was killed once cycle 3 was on disk, so it had
+    # printed cycle 2 at least (a cycle's line is printed right after its record is written,
+    # so the kill may fall between cycle 3's record and its line)
+    assert len(cycles) >= 3 and len(cycles) >= max(printed) >= 2
     for line in tel.read_text().splitlines()[:-1]:
         json.loads(line)                                     # every line but a torn last one is whole
