@@ -31,8 +31,8 @@ to leg_pitch_max; the toe then rises h_l1 sin p + h_l2 (1 - cos p) (6.2 cm at 60
 with the board's links; the paper says 7 cm) and reaches out h_l1 cos p + h_l2 sin p.
 Pitch does not change the plan view (cos 40 deg = 0.77 on d_l: a second-order effect).
 
-Vertical model, per module (the paper's local picture, section "Vertical body motion
-mitigates environmental disturbance"). Module i is carried by the rest of the chain
+Vertical model, per module (the paper's picture, section "Vertical body motion
+mitigates environmental disturbance", on the chain's own shape). Module i is carried by the rest of the chain
 at a plane c_i: the mean ground height under the lowered toes (rise below h_l) of
 modules i-1, i, i+1 (the body is stiff over a module length; its footholds hold it).
 The pitches compound along the chain: `polypod.sim.chain` gives each leg pivot's
@@ -45,7 +45,8 @@ gain comes from".) Its own weight W can
 sag it by y below the plane against the chain, which holds all of W at y =
 chain_sag_ratio x h_l (ratio 1: a toe reaches the board's h_l below its plane; more
 would stand for the rest of the body lowering too, which the chain's shape now gives:
-identified on flat ground, the ratio stays 1). At zero sag a lowered toe at its stop stands at
+identified on flat ground, the ratio stays 1). At zero sag a lowered toe at its stop
+stands at
     z_toe = c_i - drop_i + h_l2 (1 - cos theta_i) + rise(p)
 and the belly's lowest point (under the pivots) at c_i + belly_clearance - drop_i.
 A support touches once the module has sagged to y_k = z_k - ground_k. The
