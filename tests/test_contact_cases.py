@@ -91,3 +91,19 @@ def test_a_weak_knee_band_folds_under_the_toes_own_thrust_and_a_firm_one_does_no
         folded[preload] = (np.mean(flat["fold_rad"] > math.radians(10)), np.mean(rough["fold_rad"][up] > math.radians(10)))
     assert folded[0.02][0] > 0.2 and folded[0.02][1] > 0.2      # measured: 33 % and 39 % of stance samples
     assert folded[0.15] == (0.0, 0.0)
+
+
+def test_the_physics_chain_lowers_a_module_only_where_the_chain_geometry_says_so():
+    """polypod.sim.chain's prediction, seen in MuJoCo on flat ground at A_v 40 (1 cycle): on the
+    shipped board a joint bent down raises its module (the chain: -5.8 mm; measured: the pivots
+    the wave 'lowers' stand 9.4 mm above those it lifts); with the pivot far back on 1.5 waves
+    it lowers it (+12.0 mm; measured 16.3 mm below)."""
+    from polypod.lab.contact_cases import record
+    from polypod.sim.chain import lowering_m
+    for overrides, sign in (((), -1.0), (("gait.xi=1.5", "geometry.d_l_m=0.10"), 1.0)):
+        board = load_board("centipede12", list(overrides))
+        assert sign * lowering_m(board, math.radians(40)) > 0.005
+        walk = record(board, "flat", 0, 40.0, 1.0)
+        low = walk["lowers"].astype(bool)
+        lowered_by = walk["pivot_m"][~low].mean() - walk["pivot_m"][low].mean()
+        assert sign * lowered_by > 0.005
