@@ -78,7 +78,7 @@ def test_a_weak_knee_band_folds_under_the_toes_own_thrust_and_a_firm_one_does_no
 
     from polypod.lab.contact_cases import record
     from polypod.sim.physics_params import DEFAULT
-    from test_physics import Blocks     # the tests' hand-built terrain (pytest puts tests/ on the path)
+    from terrains import Blocks     # the tests' hand-built terrain
 
     b8 = load_board("centipede8")
     step = Blocks({(ix, iy): 0.03 for ix in (0, 1) for iy in range(-3, 3)})   # under the first legs' path

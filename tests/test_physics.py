@@ -13,13 +13,14 @@ import pytest
 
 from polypod.boards import load_board
 from polypod.hal.interfaces import CONTACT, NO_CONTACT, HalConfigError, contact_state
-from polypod.sim.terrain import Section, Terrain, make_terrain
+from polypod.sim.terrain import make_terrain
 
 import mujoco  # noqa: E402  the physics extra is part of the test dependencies
 
 from polypod.sim.mjcf import build_mjcf, derive  # noqa: E402
 from polypod.sim.physics import PhysicsSim  # noqa: E402
 from polypod.sim.physics_params import DEFAULT  # noqa: E402
+from terrains import Blocks  # noqa: E402
 from polypod.lab.sim_study import bench, register, tables  # noqa: E402
 from polypod.lab.trials import Trial, run_trial  # noqa: E402
 
@@ -34,18 +35,6 @@ def b8():
 @pytest.fixture(scope="module")
 def b12():
     return load_board("centipede12")
-
-
-class Blocks(Terrain):
-    """Flat ground with a few blocks (ix, iy) -> height m: a hand-built terrain."""
-
-    def __init__(self, cells: dict):
-        super().__init__([Section(-math.inf, 0.0)])
-        self.cells = cells
-        self.is_flat = False
-
-    def block_height_m(self, ix, iy):
-        return self.cells.get((ix, iy), 0.0)
 
 
 def _id(sim, kind, name):

@@ -195,7 +195,7 @@ def test_a_joint_bent_down_raises_the_module_in_front_of_it():
 # down, L1 lifted): module 1's plane is the mean ground under R1, L2 and R2, so R1's ground
 # lies 2/3 of the block's height from it.
 def _r1_on(height_m, params=None):
-    from test_physics import Blocks     # the tests' hand-built terrain (pytest puts tests/ on the path)
+    from terrains import Blocks     # the tests' hand-built terrain
     sim = KinematicSim(BOARD, terrain=Blocks({(-1, -2): height_m}), params=params)   # R1's toe at (-0.06, -0.105)
     settle(sim, goals_with(leg_lift_1=60.0))
     return sim, sim.truth()
