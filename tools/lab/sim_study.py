@@ -153,15 +153,17 @@ def _cases(args, a_vs) -> int:
     from polypod.lab.contact_cases import study as cases_study, table
     from polypod.lab.trials import default_executor
     board = boards.load_board(args.board, args.set)       # a bad --set fails here, before any walking
+    physics = _physics_changes(args.physics)
     executor = default_executor(args.workers)
     try:
         st = cases_study(args.board, args.cases, args.seeds, a_vs, args.cycles, overrides=tuple(args.set),
-                         executor=executor)
+                         sim_params=physics, executor=executor)
     finally:
         if executor is not None:
             executor.shutdown()
     a = math.radians(max(a_vs))
-    print(f"# {args.board}{''.join(' --set ' + s for s in args.set)} on {args.cases}, open loop, {args.seeds} seeds x "
+    print(f"# {args.board}{''.join(' --set ' + s for s in args.set)}{''.join(' --physics ' + s for s in args.physics)}"
+          f" on {args.cases}, open loop, {args.seeds} seeds x "
           f"{args.cycles:g} cycles: stance samples by ground (lower/higher than the legs nearby stand on) and by the "
           f"wave (lowering/lifting the leg)")
     print(f"# chain geometry (polypod.sim.chain): a joint bent down by {max(a_vs):g} deg lowers its module's pivot "
@@ -170,6 +172,27 @@ def _cases(args, a_vs) -> int:
     for line in table(st):
         print(line)
     return 0
+
+
+def _physics_changes(items: list[str]) -> tuple[tuple[str, float], ...]:
+    """`--physics FIELD=VALUE` items as PhysicsParams changes, each field checked."""
+    import dataclasses
+    import math
+
+    from polypod.sim.physics_params import PhysicsParams
+    fields = {f.name for f in dataclasses.fields(PhysicsParams) if f.type in ("float", float)}
+    out = []
+    for item in items:
+        name, sep, text = item.partition("=")
+        try:
+            value = float(text)
+        except ValueError:
+            value = math.nan
+        if not sep or name not in fields or not math.isfinite(value):
+            raise ValueError(f"--physics {item}: give FIELD=NUMBER with FIELD a number of PhysicsParams "
+                             f"(sim_hal/physics_params.py), e.g. servo_saturation_error_rad=0.22")
+        out.append((name, value))
+    return tuple(out)
 
 
 def handler(args) -> int:
@@ -186,9 +209,9 @@ def handler(args) -> int:
     a_vs = tuple(float(x) for x in args.a_v.split(",")) if args.a_v else A_V_DEG
     if args.cases:
         return _cases(args, a_vs)
-    if args.set:
-        print("polypod: error: sim-study --set applies to --cases only; the study varies the board itself",
-              file=sys.stderr)
+    if args.set or args.physics:
+        print("polypod: error: sim-study --set and --physics apply to --cases only; the study varies the robot "
+              "itself", file=sys.stderr)
         return 2
     st = study(args.board, args.seeds, args.cycles, a_vs, args.workers, not args.quiet, args.scheduler, args.results)
     for line in tables(st):
@@ -215,6 +238,9 @@ def register(subparsers) -> None:
                         "split into Model 2's four cases (ground lower/higher x wave lowering/lifting) at each A_v")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="with --cases: override a board value, e.g. --set gait.xi=1.5 (validated like the file)")
+    p.add_argument("--physics", action="append", default=[], metavar="FIELD=VALUE",
+                   help="with --cases: change a physics simulator parameter (sim_hal/physics_params.py), "
+                        "e.g. --physics servo_saturation_error_rad=0.22")
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
     from polypod.lab.runner import add_options
     add_options(p)
