@@ -8,9 +8,9 @@ and every joint bent down is also a crest of the body's shape (the chain bends d
 both sides of it). `pivot_offsets_m` gives that shape for a rigid chain: each pivot's
 height, and each module's pitch, about the straight line the chain best rests on (a
 least-squares fit: the chain placed on average ground, which the kinematic simulator
-then sets on its footholds). `lowering_m` measures what the wave does to the module it
-"lowers": Model 2 says d_l sin(theta); the chain gives less, nothing, or the opposite.
-Pure Python: the kinematic simulator calls it every tick.
+then sets on its footholds). `polypod.lab.contact_cases.lowering_m` measures with it what
+the wave does to the module it "lowers": Model 2 says d_l sin(theta); the chain gives
+less, nothing, or the opposite. Pure Python: the kinematic simulator calls it every tick.
 """
 from __future__ import annotations
 
@@ -38,23 +38,3 @@ def pivot_offsets_m(segment_m: float, d_l_m: float, theta_rad) -> tuple[list[flo
     line_pitch = math.atan2(-slope, segment_m)          # the line falls `slope` a module: its rear-down pitch
     return ([p - mean_z - slope * (i - mean_i) for i, p in enumerate(pivots)],
             [a - line_pitch for a in pitch])
-
-
-def wave_angles_rad(modules: int, xi: float, a_v_rad: float, tau_b_rad: float, vertical_phase_rad: float = 0.0):
-    """theta_v of every joint at body phase tau_b (the gait's vertical wave, firmware/gait.py)."""
-    return [a_v_rad * math.cos(2.0 * (tau_b_rad - 2.0 * math.pi * xi * k / modules) + vertical_phase_rad)
-            for k in range(modules)]
-
-
-def lowering_m(board, a_v_rad: float, phases: int = 48) -> float:
-    """How far a joint bent down by a_v lowers its own module's pivot (negative: raises it),
-    over a cycle of the wave: the slope of pivot height on theta_v, times -a_v. Model 2's
-    value is d_l sin(a_v)."""
-    g = board.geometry
-    num = den = 0.0
-    for k in range(phases):
-        theta = wave_angles_rad(board.modules, board.gait.xi, a_v_rad, 2.0 * math.pi * k / phases)
-        z, _ = pivot_offsets_m(g.segment_length_m, g.d_l_m, theta)
-        num += sum(t * h for t, h in zip(theta, z))
-        den += sum(t * t for t in theta)
-    return -num / den * a_v_rad if den else 0.0

@@ -4,7 +4,8 @@ import math
 import pytest
 
 from polypod.boards import load_board
-from polypod.sim.chain import lowering_m, pivot_offsets_m
+from polypod.lab.contact_cases import lowering_m
+from polypod.sim.chain import pivot_offsets_m
 
 
 def test_four_modules_bent_alternately_by_hand():

@@ -98,8 +98,7 @@ def test_the_physics_chain_lowers_a_module_only_where_the_chain_geometry_says_so
     shipped board a joint bent down raises its module (the chain: -5.8 mm; measured: the pivots
     the wave 'lowers' stand 9.4 mm above those it lifts); with the pivot far back on 1.5 waves
     it lowers it (+12.0 mm; measured 16.3 mm below)."""
-    from polypod.lab.contact_cases import record
-    from polypod.sim.chain import lowering_m
+    from polypod.lab.contact_cases import lowering_m, record
     for overrides, sign in (((), -1.0), (("gait.xi=1.5", "geometry.d_l_m=0.10"), 1.0)):
         board = load_board("centipede12", list(overrides))
         assert sign * lowering_m(board, math.radians(40)) > 0.005

@@ -102,6 +102,22 @@ def classify(samples: dict[str, np.ndarray]) -> list[dict]:
     return rows
 
 
+def lowering_m(board, a_v_rad: float, phases: int = 48) -> float:
+    """How far a joint bent down by a_v lowers its own module's pivot in the rigid chain
+    (polypod.sim.chain; negative: raises it), over a cycle of the gait's vertical wave: the
+    slope of pivot height on theta_v, times -a_v. Model 2's value is d_l sin(a_v)."""
+    from polypod.firmware.gait import Gait
+    from polypod.sim.chain import pivot_offsets_m
+    gait, g = Gait(board), board.geometry
+    num = den = 0.0
+    for k in range(phases):
+        theta = gait.targets(k * gait.period_s / phases, a_v_rad)[0][1::4]     # the body_pitch joints
+        z, _ = pivot_offsets_m(g.segment_length_m, g.d_l_m, theta)
+        num += sum(t * h for t, h in zip(theta, z))
+        den += sum(t * t for t in theta)
+    return -num / den * a_v_rad if den else 0.0
+
+
 def _frac(part: np.ndarray, whole: np.ndarray) -> float:
     n = int(whole.sum())
     return float(part.sum() / n) if n else math.nan

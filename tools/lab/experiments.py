@@ -14,6 +14,7 @@ import math
 import os
 import sys
 from dataclasses import dataclass, field
+from pathlib import Path
 
 from polypod.lab import runner
 from polypod.lab.trials import Trial, mean_std, paired_difference
@@ -405,7 +406,7 @@ def load_robot(spec: str, sim: str) -> tuple[tuple[str, ...], tuple[tuple[str, f
     if sep and tail.isdigit():
         path, number = head, int(tail)
     try:
-        ranked = json.loads(open(path, encoding="utf-8").read())["ranked"]
+        ranked = json.loads(Path(path).read_text(encoding="utf-8"))["ranked"]
     except (OSError, ValueError, KeyError, TypeError) as e:
         raise ValueError(f"--robot {path}: not an identify.json with ranked robots ({e}); "
                          "give DIR/identify.json of `polypod identify --out DIR`") from None

@@ -149,8 +149,7 @@ def _cases(args, a_vs) -> int:
     import math
 
     from polypod import boards
-    from polypod.sim.chain import lowering_m
-    from polypod.lab.contact_cases import study as cases_study, table
+    from polypod.lab.contact_cases import lowering_m, study as cases_study, table
     from polypod.lab.trials import default_executor
     board = boards.load_board(args.board, args.set)       # a bad --set fails here, before any walking
     physics = _physics_changes(args.physics)
@@ -176,19 +175,17 @@ def _cases(args, a_vs) -> int:
 
 def _physics_changes(items: list[str]) -> tuple[tuple[str, float], ...]:
     """`--physics FIELD=VALUE` items as PhysicsParams changes, each field checked."""
-    import dataclasses
     import math
 
-    from polypod.sim.physics_params import PhysicsParams
-    fields = {f.name for f in dataclasses.fields(PhysicsParams) if f.type in ("float", float)}
+    from polypod.sim.physics_params import DEFAULT
     out = []
     for item in items:
-        name, sep, text = item.partition("=")
+        name, _, text = item.partition("=")
         try:
             value = float(text)
         except ValueError:
             value = math.nan
-        if not sep or name not in fields or not math.isfinite(value):
+        if not isinstance(getattr(DEFAULT, name, None), float) or not math.isfinite(value):
             raise ValueError(f"--physics {item}: give FIELD=NUMBER with FIELD a number of PhysicsParams "
                              f"(sim_hal/physics_params.py), e.g. servo_saturation_error_rad=0.22")
         out.append((name, value))
