@@ -136,6 +136,24 @@ def worst_tick_ms(board, sync_read_xl: bool | None = None) -> dict[str, float]:
     return per_bus
 
 
+def read_allowance_ms(board, sync_read_xl: bool | None = None) -> dict[str, float]:
+    """Per Dynamixel bus: how long its reads may take in one tick, replies included.
+
+    The worst tick reserves each bus's read time (its writes take no reply), and the
+    period's bus share leaves a slack over the worst tick; each bus gets its reads'
+    reservation plus an equal part of that slack. A reply that comes late (the tty
+    layer under CPU load) is still taken within this, and the tick still fits its
+    period, since the reservations and the slack together are the bus share."""
+    worst = worst_tick_ms(board, sync_read_xl)
+    slack = max(0.0, BUS_SHARE * 1e3 / board.loop.rate_hz - sum(worst.values()))
+    dxl = [b.name for b in board.buses if b.name in worst]
+    writes = dict.fromkeys(dxl, 0.0)
+    for t in transactions(board, sync_read_xl):
+        if t.bus in writes and t.bytes_in == 0:
+            writes[t.bus] += t.time_ms
+    return {b: worst[b] - writes[b] + slack / len(dxl) for b in dxl}
+
+
 def max_rate_hz(board, sync_read_xl: bool | None = None) -> float:
     total_ms = sum(worst_tick_ms(board, sync_read_xl).values())
     return math.inf if total_ms <= 0 else BUS_SHARE * 1e3 / total_ms
@@ -160,6 +178,10 @@ def budget_table(board, sync_read_xl: bool | None = None) -> str:
                  + f" = {total:.2f} ms of a {1e3 / rate:.2f} ms period ({100 * total * rate / 1e3:.0f} %)")
     mx = max_rate_hz(board, sync_read_xl)
     lines.append(f"highest loop rate: {mx:.0f} Hz (buses at most {100 * BUS_SHARE:.0f} % of a period)")
+    if rate <= mx:
+        lines.append("a tick's reads may take: " + ", ".join(
+            f"{b} {ms:.2f} ms" for b, ms in read_allowance_ms(board, sync_read_xl).items())
+            + " (a reply later than its own timeout is still taken within this)")
     return "\n".join(lines)
 
 

@@ -118,7 +118,10 @@ class _Bus:
 class DynamixelJoints:
     """The `Joints` part of the hardware HAL: every Dynamixel bus of a board."""
 
-    def __init__(self, board, clock, emit, sync_read_xl: bool = False, sysfs_root: str = "/sys"):
+    def __init__(self, board, clock, emit, sync_read_xl: bool = False, sysfs_root: str = "/sys",
+                 read_allowance_ms: dict[str, float] | None = None):
+        """`read_allowance_ms`: per bus, how long a tick's reads may take (hal.budget);
+        without it, each reply is awaited for its own timeout only."""
         self.board, self.clock, self.emit = board, clock, emit
         self.sync_read_xl = sync_read_xl
         self.sysfs_root = sysfs_root
@@ -131,7 +134,9 @@ class DynamixelJoints:
             if mine:
                 self.buses.append(_Bus(cfg, mine, ax=[s for s in mine if s.model.protocol == 1],
                                        xl=[s for s in mine if s.model.protocol == 2]))
-        self.counters = {"clamps": 0, "dropped_replies": 0, "retries": 0, "servo_errors": 0, "transactions": 0}
+        self.read_allowance_ms = read_allowance_ms or {}
+        self.counters = {"clamps": 0, "dropped_replies": 0, "late_replies": 0, "retries": 0, "servo_errors": 0,
+                         "transactions": 0}
         self.clamps_by_joint = {j.name: 0 for j in board.joints}
         self._out: list[float | None] = [None] * len(self.servos)
         self._pose: list[float] | None = None
@@ -335,8 +340,18 @@ class DynamixelJoints:
             out[k] = None
         now = self.clock.now_s()
         for bus in self.buses:
-            if bus.port is not None:
+            port = bus.port
+            if port is None:
+                continue
+            # a reply late from the tty layer under load is still taken, within the
+            # bus time the tick reserves for this bus's reads
+            late = port.late_replies
+            port.await_replies_for(self.read_allowance_ms.get(bus.cfg.name))
+            try:
                 self._read_bus(bus, now, out)
+            finally:
+                port.await_replies_for(None)
+                self.counters["late_replies"] += port.late_replies - late
         return list(out)
 
     def _read_bus(self, bus: _Bus, now: float, out: list) -> None:

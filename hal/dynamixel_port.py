@@ -54,16 +54,24 @@ def _port_class():
             fixed_timeout_ms: float | None = None
             bytes_written = 0
             packets_written = 0
+            replies_until_ms: float | None = None   # a tick's reads: replies awaited until then
+            own_timeout_ms = 0.0
+            late_replies = 0       # came after their own timeout, within the tick's read allowance
+            _late_counted = False
 
             def setPacketTimeout(self, packet_length):
                 # packet_length = the reply's bytes; the request is of the same order, so
                 # twice the reply's wire time, plus the allowance for USB latency and scheduling
                 self.packet_start_time = self.getCurrentTime()
+                self._late_counted = False
                 if self.fixed_timeout_ms is not None:
-                    self.packet_timeout = self.fixed_timeout_ms
-                else:
-                    self.packet_timeout = (2.0 * self.tx_time_per_byte * packet_length + self.return_delay_ms
-                                           + self.latency_ms)
+                    self.packet_timeout = self.own_timeout_ms = self.fixed_timeout_ms
+                    return
+                self.own_timeout_ms = (2.0 * self.tx_time_per_byte * packet_length + self.return_delay_ms
+                                       + self.latency_ms)
+                self.packet_timeout = self.own_timeout_ms
+                if self.replies_until_ms is not None:
+                    self.packet_timeout = max(self.own_timeout_ms, self.replies_until_ms - self.packet_start_time)
 
             def readPort(self, length):
                 # The SDK polls this in a tight loop until its deadline. Waiting in
@@ -75,6 +83,9 @@ def _port_class():
                     if left_ms > 0:
                         select.select([self.ser.fileno()], [], [], min(left_ms, 100.0) / 1e3)
                         data = self.ser.read(length)
+                if data and not self._late_counted and self.getTimeSinceStart() > self.own_timeout_ms:
+                    self._late_counted = True
+                    self.late_replies += 1
                 return data
 
             tx_only = False
@@ -141,6 +152,15 @@ class DxlPort:
     def set_timeout_ms(self, ms: float | None) -> None:
         """A fixed reply timeout (e.g. for a slow scan); None: from the baud and latency."""
         self.port.fixed_timeout_ms = ms
+
+    def await_replies_for(self, ms: float | None) -> None:
+        """From now, each reply may be awaited until `ms` from now if its own timeout
+        ends sooner (a tick's read allowance, hal.budget); None: its own timeout only."""
+        self.port.replies_until_ms = None if ms is None else self.port.getCurrentTime() + ms
+
+    @property
+    def late_replies(self) -> int:
+        return self.port.late_replies
 
     def settle(self) -> None:
         """After a failed transaction: let a late reply arrive, then drop it, so an

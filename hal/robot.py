@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import functools
 
+from polypod.hal.budget import read_allowance_ms
 from polypod.hal.dynamixel import DynamixelJoints
 from polypod.hal.interfaces import Hal, HalError, HalFault, MonotonicClock
 from polypod.hal.mpr121 import Mpr121Contacts, Mpr121Settings, bus_path
@@ -59,7 +60,8 @@ class HardwareHal(Hal):
         if sync_read_xl is None:
             sync_read_xl = board.sync_read_present
         buses = ", ".join(f"{b.name} ({b.device})" for b in board.buses)
-        joints = Guarded(DynamixelJoints(board, clock, self.emit, sync_read_xl=sync_read_xl, sysfs_root=sysfs_root),
+        joints = Guarded(DynamixelJoints(board, clock, self.emit, sync_read_xl=sync_read_xl, sysfs_root=sysfs_root,
+                                         read_allowance_ms=read_allowance_ms(board, sync_read_xl)),
                          f"Dynamixel bus {buses}", board.buses[0].name if len(board.buses) == 1 else "dynamixel")
         i2c = bus_path(board.sensors.i2c_bus)
         contacts = Guarded(Mpr121Contacts(board, clock, self.emit, mpr121), f"I2C bus {i2c}", i2c)

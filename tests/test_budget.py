@@ -4,7 +4,8 @@ import re
 import pytest
 
 from polypod import boards
-from polypod.hal.budget import BusBudgetError, budget_table, check_rate, max_rate_hz, transactions, worst_tick_ms
+from polypod.hal.budget import (BusBudgetError, budget_table, check_rate, max_rate_hz, read_allowance_ms, transactions,
+                               worst_tick_ms)
 from polypod.hal.dynamixel import DynamixelJoints
 from polypod.hal.interfaces import HalConfigError
 from polypod.emulators import ManualClock, emulator_board
@@ -42,6 +43,20 @@ def test_worst_tick_and_highest_rate_by_hand(board12):
     assert max_rate_hz(fast) == pytest.approx(0.75 * 1000 / (4.12 + 2.85 / 4))
 
 
+def test_a_tick_reads_within_its_reservation_and_the_slack(board12):
+    # the worst tick (6.97 ms) leaves 7.5 - 6.97 = 0.53 ms of the bus share; the dxl
+    # bus reserves 4.12 - 0.44 - 0.74 = 2.94 ms (the XL health sync read) for its reads
+    assert read_allowance_ms(board12) == {"dxl": pytest.approx(2.94 + 0.53)}
+    # at 50 Hz the bus share is 15 ms: 15 - 6.97 = 8.03 ms of slack
+    assert read_allowance_ms(boards.load_board("centipede12", ["loop.rate_hz=50"])) == {
+        "dxl": pytest.approx(2.94 + 8.03)}
+    # with the XL positions read every tick (at 50 Hz: 100 Hz would not fit): the 0.44 +
+    # 0.74 ms writes need no reply; the reads are 3.38 + 1.0 and 0.22 + 1.0 ms
+    slow = boards.load_board("centipede12", ["loop.rate_hz=50"])
+    assert read_allowance_ms(slow, sync_read_xl=True) == {
+        "dxl": pytest.approx(4.38 + 1.22 + (15.0 - (0.44 + 0.74 + 4.38 + 1.22) - 2.85))}
+
+
 def test_xl_position_sync_read_counts_when_asked(board12):
     t = by_what(board12, sync_read_xl=True)
     assert (t["2.0 sync read, 12 XL430 positions"].bytes_out, t["2.0 sync read, 12 XL430 positions"].bytes_in) \
@@ -64,6 +79,8 @@ def test_budget_table_shows_each_transaction(board12):
     text = budget_table(board12)
     assert "1.0 sync write, 12 AX-12A goals" in text and "highest loop rate: 108 Hz" in text
     assert "worst tick: dxl 4.12 ms, i2c 2.85 ms = 6.97 ms" in text
+    assert "a tick's reads may take: dxl 3.47 ms" in text
+    assert "reads may take" not in budget_table(boards.load_board("centipede12", ["loop.rate_hz=200"]))
 
 
 @pytest.mark.slow

@@ -444,6 +444,48 @@ def test_one_dropped_reply_rides_through(live, emu, board):
     assert all(s.goal_ticks == s.goal_history[-1][1] for s in emu.servos)
 
 
+@pytest.mark.parametrize("allowed", [True, False])
+def test_a_reply_later_than_its_own_timeout_is_taken_within_the_ticks_read_allowance(configured, emu, tmp_path,
+                                                                                      allowed):
+    from polypod.hal.budget import read_allowance_ms
+    # at 20 Hz a tick's reads may take 31.94 + 37.5 - 35.97 = 33.47 ms (hal.budget)
+    board = emulator_board(tmp_path, emu.path, edit=lambda t: t.replace("rate_hz = 100.0", "rate_hz = 20.0"))
+    j, ev, clock = configured(board, read_allowance_ms=read_allowance_ms(board) if allowed else None)
+    j.activate()
+    j.read()
+    tick(j, clock)                                 # the XL health; leg_yaw_1 (ID 13) is next
+    port = j.buses[0].port
+    port.port.latency_ms = 0.1                     # an AX read's own timeout: 0.16 + 0.1 ms
+    emu.servo(13).table[emu.servo(13).t.RETURN_DELAY] = 250   # it answers after 0.5 ms
+    present = tick(j, clock)
+    got = [board.joint_names[k] for k, p in enumerate(present) if p is not None]
+    if allowed:
+        assert got == ["leg_yaw_1"]
+        assert (j.counters["late_replies"], j.counters["dropped_replies"]) == (1, 0)
+    else:
+        assert got == [] and (j.counters["late_replies"], j.counters["dropped_replies"]) == (0, 1)
+    assert port.port.replies_until_ms is None      # outside a tick's reads: each reply its own timeout
+    port.port.setPacketTimeout(8)
+    assert port.port.packet_timeout == pytest.approx(0.26)
+
+
+def test_a_ticks_read_allowance_lengthens_only_a_shorter_timeout(emu):
+    port = open_port(emu.path, 1_000_000, 1.0)
+    try:
+        port.port.return_delay_ms = 0.0
+        port.await_replies_for(1000.0)
+        port.port.setPacketTimeout(8)
+        assert 900.0 < port.port.packet_timeout <= 1000.0 and port.port.own_timeout_ms == pytest.approx(1.16)
+        port.await_replies_for(0.5)
+        port.port.setPacketTimeout(8)
+        assert port.port.packet_timeout == pytest.approx(1.16)     # never shorter than its own
+        port.await_replies_for(None)
+        port.port.setPacketTimeout(8)
+        assert port.port.packet_timeout == pytest.approx(1.16)
+    finally:
+        port.close()
+
+
 @pytest.mark.slow
 def test_a_servo_silent_past_its_budget_stops_and_is_named(live, emu, board):
     j, ev, clock = live

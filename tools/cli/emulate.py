@@ -10,6 +10,7 @@ board copy names the new pseudo-terminal. It writes only its own files in --dir.
 """
 from __future__ import annotations
 
+import gc
 import shutil
 import signal
 import sys
@@ -45,6 +46,9 @@ def emulate(args) -> int:
         signal.signal(sig, lambda *_: stop.set())
     try:
         with VirtualRobot(board, directory) as robot:
+            # Servos answer in bounded time whatever the load; a full collection over the
+            # start-up heap took 13-15 ms here. What start-up made is never scanned again.
+            gc.freeze()
             chips = ", ".join(f"{c.name} at 0x{c.address:02X}" for c in board.sensors.chips)
             bauds = sorted({b.baud for b in board.buses})
             print(f"polypod emulate: {board.name}, {len(robot.servos)} servos at "

@@ -6,8 +6,9 @@ core spin. The emulator stands for servos, which no CPU load slows: it runs at
 SCHED_FIFO 60 where this process may give it that. The firmware runs twice each way,
 alternating: `loop.realtime_priority = 0` (normal scheduling) and 50 (SCHED_FIFO,
 memory locked). Per arm: the worst and the median of the cycles' p99 lateness (wall
-clock), missed periods, dropped servo replies. Also the cost of the cycle-end garbage
-collection that keeps the collector out of the ticks.
+clock), missed periods, dropped servo replies (none came within the tick's read
+allowance), late ones (after their own timeout, taken within it). Also the cost of the
+cycle-end garbage collection that keeps the collector out of the ticks.
 """
 from __future__ import annotations
 
@@ -50,9 +51,10 @@ def _walk(board_path: str, priority: int, telemetry: Path) -> dict:
         return {"exit": done.returncode, "p99": [], "stderr": done.stderr.strip()[-300:]}
     header, cycles, summary = read_telemetry(str(telemetry))
     p99 = [c["loop"]["lateness_ms"]["p99"] for c in cycles if c["loop"]["lateness_ms"]["p99"] is not None]
-    dropped = sum(1 for c in cycles for ev in c["events"] if ev.get("kind") == "dropped_reply")
+    counters = cycles[-1]["health"]["counters"] if cycles else {}
     return {"exit": done.returncode, "p99": p99, "missed": (summary or {}).get("missed_periods"),
-            "dropped": dropped, "realtime": header.get("realtime"), "stderr": done.stderr[-300:]}
+            "dropped": counters.get("dropped_replies", 0), "late": counters.get("late_replies", 0),
+            "realtime": header.get("realtime"), "stderr": done.stderr[-300:]}
 
 
 def gc_at_cycle_end_ms(board) -> float:
@@ -109,7 +111,8 @@ def run(board_name: str) -> list[str]:
         got = {json.dumps(r["realtime"], sort_keys=True) for r in runs}
         line = (f"  {name:<14} lateness p99 per cycle: worst {max(p99):6.2f} ms, median {statistics.median(p99):6.2f} ms;"
                 f" missed periods {sum(r['missed'] or 0 for r in runs)}, dropped replies "
-                f"{sum(r['dropped'] for r in runs)}; got {' / '.join(got)}") if p99 else \
+                f"{sum(r['dropped'] for r in runs)}, late replies taken {sum(r['late'] for r in runs)}; "
+                f"got {' / '.join(got)}") if p99 else \
             f"  {name:<14} no cycle walked: {runs[0]['stderr']}"
         out.append(line)
     return out
