@@ -11,7 +11,7 @@ import sys
 import pytest
 
 from polypod import boards
-from polypod.emulators import board_file
+from polypod.emulators import board_file, emulator_board_file
 from polypod.emulators.dynamixel_emulator import DynamixelEmulator, ax12a, servos_for_board, two_xl430
 from polypod.emulators.mpr121_model import MPR121Model, install
 from polypod.cli import calibrate as calibrate_cmd
@@ -122,7 +122,7 @@ def test_scan_with_a_board_names_its_servos_not_found(tmp_path, b8, capsys):
     alone = next(s for s in servos if s.id == 44)            # leg_lift_4, at a baud no other servo has
     alone.baud = 57_600
     with DynamixelEmulator(servos) as emu:
-        path = board_file(tmp_path, emu.path, base="centipede8")
+        path = emulator_board_file(tmp_path, emu.path, base="centipede8")
         alone.drop_replies(1)
         # no --port: the board's bus (10 ms a ping: a margin for an emulator on a busy machine)
         rc = cli(["scan", "--board", str(path), "--baud", "1000000", "--baud", "57600", "--max-id", "44",
@@ -300,7 +300,7 @@ def test_zero_records_each_joints_offset(tmp_path, b8, keyboard, capsys):
     shift_deg = {j.name: (k % 7 - 3) * 2.5 for k, j in enumerate(b8.joints)}   # -7.5 .. +7.5 deg
     flip = lambda text: text.replace('id = 23\norientation = 1', 'id = 23\norientation = -1')
     with DynamixelEmulator(servos) as emu:
-        path = board_file(tmp_path, emu.path, base="centipede8", edit=flip,
+        path = emulator_board_file(tmp_path, emu.path, base="centipede8", edit=flip,
                           calibration=_cal_text(thresholds={"L1": 77}))
         for j in b8.joints:   # the user's neutral pose, held with torque on until zero turns it off
             s = by_id[j.id]
@@ -322,7 +322,7 @@ def test_zero_records_each_joints_offset(tmp_path, b8, keyboard, capsys):
 def test_zero_refuses_a_joint_far_from_centre(tmp_path, b8, capsys):
     servos = servos_for_board(b8)
     with DynamixelEmulator(servos) as emu:
-        path = board_file(tmp_path, emu.path, base="centipede8", calibration=_cal_text({"leg_yaw_1": 2.0}))
+        path = emulator_board_file(tmp_path, emu.path, base="centipede8", calibration=_cal_text({"leg_yaw_1": 2.0}))
         before = open(boards.calibration_path_for(path)).read()
         emu.servo(43).present_ticks = 512 + 150       # 150 ticks = 44.0 deg
         assert cli(["zero", "--board", str(path), "--yes"]) == 1
@@ -334,7 +334,7 @@ def test_zero_refuses_a_joint_far_from_centre(tmp_path, b8, capsys):
 def test_zero_with_a_missing_servo_writes_nothing(tmp_path, b8, capsys):
     servos = [s for s in servos_for_board(b8) if s.id != 34]
     with DynamixelEmulator(servos) as emu:
-        path = board_file(tmp_path, emu.path, base="centipede8")
+        path = emulator_board_file(tmp_path, emu.path, base="centipede8")
         assert cli(["zero", "--board", str(path), "--yes"]) == 1
     assert not boards.calibration_path_for(path).exists()
     assert "leg_lift_3 (ID 34)" in capsys.readouterr().out
@@ -342,7 +342,7 @@ def test_zero_with_a_missing_servo_writes_nothing(tmp_path, b8, capsys):
 
 def test_zero_stopped_at_the_prompt_keeps_the_old_file(tmp_path, b8, keyboard):
     with DynamixelEmulator(servos_for_board(b8)) as emu:
-        path = board_file(tmp_path, emu.path, base="centipede8", calibration=_cal_text({"leg_yaw_1": 2.0}))
+        path = emulator_board_file(tmp_path, emu.path, base="centipede8", calibration=_cal_text({"leg_yaw_1": 2.0}))
         before = boards.calibration_path_for(path).read_bytes()
         keyboard([KeyboardInterrupt])
         with pytest.raises(KeyboardInterrupt):
@@ -354,7 +354,7 @@ def test_zero_stopped_at_the_prompt_keeps_the_old_file(tmp_path, b8, keyboard):
 
 def test_zero_when_the_replace_fails_keeps_the_old_file(tmp_path, b8, monkeypatch):
     with DynamixelEmulator(servos_for_board(b8)) as emu:
-        path = board_file(tmp_path, emu.path, base="centipede8", calibration=_cal_text({"leg_yaw_1": 2.0}))
+        path = emulator_board_file(tmp_path, emu.path, base="centipede8", calibration=_cal_text({"leg_yaw_1": 2.0}))
         before = boards.calibration_path_for(path).read_bytes()
         emu.servo(13).present_ticks = 512 + 30
 
@@ -457,7 +457,7 @@ def test_contacts_cannot_be_answered_by_yes(tmp_path, toes):
 def test_check_once_shows_angles_contacts_and_health_and_writes_nothing(tmp_path, b8, toes, capsys):
     servos = servos_for_board(b8)
     with DynamixelEmulator(servos) as emu:
-        path = board_file(tmp_path, emu.path, base="centipede8", calibration=_cal_text({"leg_yaw_1": 3.0}))
+        path = emulator_board_file(tmp_path, emu.path, base="centipede8", calibration=_cal_text({"leg_yaw_1": 3.0}))
         emu.servo(13).present_ticks = 512 + round(10 * AX_TPD)     # leg_yaw_1 at 10 - 3 = +7 deg
         emu.servo(21).present_ticks = 2048 - round(20 * XL_TPD)    # body_yaw_2 at -20 deg
         _set(toes, b8, {leg.name: 3 if leg.name == "R3" else 230 for leg in b8.legs})

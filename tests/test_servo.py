@@ -8,7 +8,7 @@ import sys
 import pytest
 
 from polypod.cli import main
-from polypod.emulators import board_file
+from polypod.emulators import emulator_board_file
 from polypod.emulators.dynamixel_emulator import DynamixelEmulator, ax12a, two_xl430
 
 
@@ -113,7 +113,7 @@ def test_an_eeprom_write_shows_old_and_new_and_asks_first(bus, capsys, monkeypat
 
 @pytest.mark.slow
 def test_a_board_keeps_limits_and_moves_within_its_joint_limits_unless_forced(bus, capsys, tmp_path):
-    path = board_file(tmp_path, bus.path)                     # centipede12 on the emulator's port
+    path = emulator_board_file(tmp_path, bus.path)                    # centipede12 on the emulator's port
     ax = bus.servo(13)                                        # leg_yaw_1: -45..45 deg, orientation 1, no offset
     b = ["--board", str(path), "--id", "13"]                  # no --port: the board's bus says where
     writes = bus.count("write")

@@ -55,13 +55,18 @@ class Events(list):
 EMULATOR_LATENCY_MS = 30.0
 
 
-def emulator_board(directory, device: str, calibration: str | None = None, edit=None, base: str = "centipede12",
-                   filename: str = "hw.toml"):
-    """board_file() with the emulator's latency allowance, loaded."""
-    from polypod import boards
-
+def emulator_board_file(directory, device: str, calibration: str | None = None, edit=None,
+                        base: str = "centipede12", filename: str = "hw.toml") -> Path:
+    """board_file() with the emulator's latency allowance (for the tools that talk to
+    the servos one transaction at a time; a 100 Hz walk cannot afford it)."""
     def both(text):
         text = text.replace("latency_ms = 1.0", f"latency_ms = {EMULATOR_LATENCY_MS}")
         return edit(text) if edit else text
-    path = board_file(directory, device, base=base, calibration=calibration, edit=both, filename=filename)
-    return boards.load_board(str(path))
+    return board_file(directory, device, base=base, calibration=calibration, edit=both, filename=filename)
+
+
+def emulator_board(directory, device: str, calibration: str | None = None, edit=None, base: str = "centipede12",
+                   filename: str = "hw.toml"):
+    """emulator_board_file(), loaded."""
+    from polypod import boards
+    return boards.load_board(str(emulator_board_file(directory, device, calibration, edit, base, filename)))
