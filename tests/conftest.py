@@ -18,6 +18,23 @@ def board8():
 
 
 @pytest.fixture
+def wait_for_cycles():
+    """wait_for_cycles(telemetry_path, n): until a run in another process has written n cycles."""
+    import time
+
+    from polypod.firmware.telemetry import read_telemetry
+
+    def wait(tel, n, timeout_s=120):
+        t_end = time.monotonic() + timeout_s
+        while time.monotonic() < t_end:
+            if tel.exists() and len(read_telemetry(str(tel))[1]) >= n:
+                return
+            time.sleep(0.05)
+        raise AssertionError(f"fewer than {n} cycles in {tel} after {timeout_s} s")
+    return wait
+
+
+@pytest.fixture
 def write_board(tmp_path):
     """Write a variant of a shipped board: edit(text) -> text; returns the new path."""
     from polypod import boards

@@ -4,7 +4,6 @@ import json
 import signal
 import subprocess
 import sys
-import time
 
 import pytest
 
@@ -23,16 +22,7 @@ def start(tmp_path, env):
     return proc, tel
 
 
-def wait_for_cycles(tel, n, timeout_s=60):
-    t_end = time.monotonic() + timeout_s
-    while time.monotonic() < t_end:
-        if tel.exists() and len(read_telemetry(str(tel))[1]) >= n:
-            return
-        time.sleep(0.05)
-    raise AssertionError(f"fewer than {n} cycles in {tel} after {timeout_s} s")
-
-
-def test_sigterm_ends_in_safe_stop_and_exit_0(tmp_path, cli_env):
+def test_sigterm_ends_in_safe_stop_and_exit_0(tmp_path, cli_env, wait_for_cycles):
     proc, tel = start(tmp_path, cli_env)
     wait_for_cycles(tel, 2)
     proc.send_signal(signal.SIGTERM)
@@ -48,7 +38,7 @@ def test_sigterm_ends_in_safe_stop_and_exit_0(tmp_path, cli_env):
     assert [c["cycle"] for c in cycles] == list(range(1, len(cycles) + 1))
 
 
-def test_sigint_too(tmp_path, cli_env):
+def test_sigint_too(tmp_path, cli_env, wait_for_cycles):
     proc, tel = start(tmp_path, cli_env)
     wait_for_cycles(tel, 1)
     proc.send_signal(signal.SIGINT)
@@ -56,7 +46,7 @@ def test_sigint_too(tmp_path, cli_env):
     assert proc.returncode == 0 and "stopping (SIGINT)" in out
 
 
-def test_sigkill_keeps_every_completed_cycle(tmp_path, cli_env):
+def test_sigkill_keeps_every_completed_cycle(tmp_path, cli_env, wait_for_cycles):
     proc, tel = start(tmp_path, cli_env)
     wait_for_cycles(tel, 3)
     proc.send_signal(signal.SIGKILL)

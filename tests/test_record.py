@@ -9,7 +9,6 @@ import resource
 import signal
 import subprocess
 import sys
-import time
 
 import pytest
 
@@ -132,7 +131,7 @@ def test_a_recorded_run_reads_back_tick_by_tick_and_cycle_by_cycle(tmp_path, boa
 
 
 @pytest.mark.slow
-def test_sigint_leaves_a_finished_file(tmp_path, cli_env):
+def test_sigint_leaves_a_finished_file(tmp_path, cli_env, wait_for_cycles):
     tel, rec = tmp_path / "run.jsonl", tmp_path / "run.mcap"
     proc = subprocess.Popen([sys.executable, "-m", "polypod", "run", *HALF_S_CYCLE, "--realtime", "--cycles", "0",
                              "--telemetry", str(tel), "--record", str(rec)],
@@ -152,7 +151,7 @@ def test_sigint_leaves_a_finished_file(tmp_path, cli_env):
 
 
 @pytest.mark.slow
-def test_a_killed_run_keeps_its_cycles_but_the_last(tmp_path, cli_env):
+def test_a_killed_run_keeps_its_cycles_but_the_last(tmp_path, cli_env, wait_for_cycles):
     tel, rec = tmp_path / "run.jsonl", tmp_path / "run.mcap"
     proc = subprocess.Popen([sys.executable, "-m", "polypod", "run", *HALF_S_CYCLE, "--realtime", "--cycles", "0",
                              "--telemetry", str(tel), "--record", str(rec)],
@@ -184,15 +183,6 @@ def test_a_disk_that_fills_stops_the_robot_safely_and_keeps_the_cycles_before(tm
     assert 0 < len(cycles) < 40
     kept = streamed_cycles(rec)
     assert kept and kept == [{k: v for k, v in c.items() if k != "type"} for c in cycles[:len(kept)]]
-
-
-def wait_for_cycles(tel, n, timeout_s=120):
-    t_end = time.monotonic() + timeout_s
-    while time.monotonic() < t_end:
-        if tel.exists() and len(read_telemetry(str(tel))[1]) >= n:
-            return
-        time.sleep(0.05)
-    raise AssertionError(f"fewer than {n} cycles in {tel} after {timeout_s} s")
 
 
 def test_one_way_to_each_file(tmp_path, capsys):
