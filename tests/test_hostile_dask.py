@@ -100,6 +100,53 @@ def test_a_scheduler_without_workers_is_one_line(tmp_path, short_waits):
     assert took < 20
 
 
+@pytest.mark.slow
+def test_every_worker_leaving_mid_study_is_one_line_and_keeps_the_finished(tmp_path, short_waits, monkeypatch):
+    import re
+    import subprocess
+    import sys
+
+    from distributed import Client, LocalCluster
+    monkeypatch.setattr(runner, "WORKERS_CHECK_S", 0.2)
+    res = tmp_path / "r.jsonl"
+    trials = [Trial("centipede8", "flat", seed, 0.5, "open:0") for seed in range(40)]
+    with LocalCluster(n_workers=0, processes=False, protocol="tcp://", host="127.0.0.1",
+                      dashboard_address=":0") as cluster:
+        address = cluster.scheduler_address
+        # no nanny: a killed worker stays dead, as a machine that went away does
+        worker = subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_worker", address, "--no-nanny",
+                                   "--nthreads", "1"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        try:
+            with Client(address) as client:
+                client.wait_for_workers(1, timeout=120)
+
+            def kill_when_two_are_done():
+                for _ in range(12000):
+                    if res.exists() and res.read_text().count("\n") >= 1 + 2:
+                        break
+                    time.sleep(0.01)
+                worker.kill()
+            killer = threading.Thread(target=kill_when_two_are_done)
+            killer.start()
+            t0 = time.monotonic()
+            with pytest.raises(runner.WorkersLeft) as e:
+                runner.run_trials(trials, scheduler=address, results=res, progress=False)
+            took = time.monotonic() - t0
+            killer.join()
+        finally:
+            worker.kill()
+            worker.wait()
+    msg = str(e.value)
+    m = re.fullmatch(rf"--scheduler {address}: every worker left, and none joined in 1.5 s, with (\d+) of 40 "
+                     rf"trials unfinished; start workers \(`dask worker {address}`\); (\d+) of 40 trials finished, "
+                     rf"kept in {res}; rerun with --results {res} to run the other (\d+)", msg)
+    assert m, msg
+    unfinished, finished, other = map(int, m.groups())
+    assert finished >= 2 and unfinished + finished == 40 and other == unfinished
+    assert res.read_text().count("\n") == 1 + finished           # the header, then each finished trial
+    assert took < 60
+
+
 @pytest.mark.parametrize("address", ["ucx://127.0.0.1:8786", "tls://127.0.0.1:8786", "inproc://x",
                                      "tcp://127.0.0.1", "tcp://127.0.0.1:99999", "tcp://:8786", "127.0.0.1:x"])
 def test_an_address_of_another_kind_is_one_line(capsys, address):

@@ -14,8 +14,10 @@ The one entry point, used by `polypod experiment` and `polypod sim-study`:
   ("tcp://host:8786"); trials then run on its workers (polypod installed on each).
   Needs the `cluster` extra; `workers` must then be None. A worker that dies: Dask
   runs its trials again elsewhere, and each trial is counted once. An address that
-  does not answer as a Dask scheduler within `CONNECT_TIMEOUT_S`, and a scheduler
-  without a worker for `NO_WORKERS_TIMEOUT_S`, are one-line errors.
+  does not answer as a Dask scheduler within `CONNECT_TIMEOUT_S`, a scheduler
+  without a worker for `NO_WORKERS_TIMEOUT_S`, and one whose every worker left
+  mid-study with none back within that time, are one-line errors (ValueError); the
+  trials finished by then are in `results`.
 - `results`: a path (JSON lines). Its first line says what the file is (`HEADER`);
   every outcome is appended as it completes (one line, flushed); trials whose key is
   already in the file are not run again, their stored outcome is returned, each record
@@ -63,6 +65,10 @@ from typing import Iterator, Sequence
 from polypod.boards import A_V_CAP_DEG
 from polypod.boards.schema import show
 from polypod.lab.trials import Outcome, Trial, run_trial, trial_params
+
+
+class WorkersLeft(ValueError):
+    """Every Dask worker left mid-study, and none came back in time."""
 
 
 class StudyInterrupted(KeyboardInterrupt):
@@ -293,6 +299,7 @@ class _Pool:
 
 CONNECT_TIMEOUT_S = 10.0       # a scheduler answers in milliseconds; this allows a slow or loaded network
 NO_WORKERS_TIMEOUT_S = 60.0    # for workers still starting (`dask worker ADDRESS` on each machine)
+WORKERS_CHECK_S = 2.0          # while no trial finishes: how often the scheduler is asked for its workers
 
 
 def scheduler_address(address: str) -> tuple[str, int]:
@@ -360,6 +367,7 @@ def _probe(address: str, host: str, port: int, timeout_s: float) -> None:
 
 class _Dask:
     def __init__(self, address: str):
+        self.address = address
         host, port = scheduler_address(address)
         try:
             from distributed import Client
@@ -381,10 +389,25 @@ class _Dask:
                 from None
 
     def run(self, items):
-        from distributed import as_completed
+        from distributed import wait
         self.futures = {self.client.submit(run_trial, t, pure=False): key for key, t in items}
-        for f in as_completed(self.futures):
-            yield self.futures[f], f.result()
+        pending, alone_since = set(self.futures), None
+        while pending:
+            try:
+                done, pending = wait(pending, timeout=WORKERS_CHECK_S, return_when="FIRST_COMPLETED")
+            except TimeoutError:
+                # Dask keeps a task without a worker waiting for ever: see to it here
+                if self.client.nthreads():
+                    alone_since = None
+                elif alone_since is None:
+                    alone_since = time.monotonic()
+                elif time.monotonic() - alone_since >= NO_WORKERS_TIMEOUT_S:
+                    raise WorkersLeft(f"--scheduler {self.address}: every worker left, and none joined in "
+                                      f"{NO_WORKERS_TIMEOUT_S:g} s, with {len(pending)} of {len(self.futures)} "
+                                      f"trials unfinished; start workers (`dask worker {self.address}`)") from None
+                continue
+            for f in done:
+                yield self.futures[f], f.result()
         self.client.close()
 
     def stop(self) -> None:
@@ -446,6 +469,12 @@ class Progress:
 
 
 # ---------------------------------------------------------------- the entry point
+def _kept(results, done: int, total: int) -> str:
+    return (f"{done} of {total} trials finished, " + (
+        f"kept in {results}; rerun with --results {results} to run the other {total - done}"
+        if results is not None else "not kept (give --results PATH to keep finished trials)"))
+
+
 def run_trials(trials: Sequence[Trial], *, workers: int | None = None, scheduler: str | None = None,
                results: str | os.PathLike | None = None, stage: str = "trials",
                progress: bool = True, executor=None) -> list[Outcome]:
@@ -489,6 +518,10 @@ def run_trials(trials: Sequence[Trial], *, workers: int | None = None, scheduler
             finally:
                 signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
             meter.tick(len(todo[key]))
+    except WorkersLeft as e:
+        executor.stop()
+        meter.end()
+        raise WorkersLeft(f"{e}; {_kept(results, sum(o is not None for o in out), total)}") from None
     except KeyboardInterrupt:
         main = threading.current_thread() is threading.main_thread()
         previous = signal.signal(signal.SIGINT, signal.SIG_IGN) if main else None
@@ -499,9 +532,7 @@ def run_trials(trials: Sequence[Trial], *, workers: int | None = None, scheduler
                 signal.signal(signal.SIGINT, previous)
         meter.end()
         done = sum(o is not None for o in out)
-        kept = (f"kept in {results}; rerun with --results {results} to run the other {total - done}"
-                if sink else "not kept (give --results PATH to keep finished trials)")
-        print(f"{stage}: interrupted, {done} of {total} trials finished, {kept}", file=sys.stderr, flush=True)
+        print(f"{stage}: interrupted, {_kept(results, done, total)}", file=sys.stderr, flush=True)
         raise StudyInterrupted(done, total) from None
     except BaseException:
         executor.stop()
