@@ -292,3 +292,26 @@ def test_a_hardware_record_whose_speed_is_not_its_displacement_is_refused(tmp_pa
     path.write_text(json.dumps(HEADER) + "\n" + json.dumps(rec) + "\n")
     with pytest.raises(ValueError, match="line 2 is not a trial record .speed_blc 0.25 is not its displacement"):
         read_results(path)
+
+
+def test_a_trial_on_the_robot_is_the_same_trial_on_another_port_but_not_with_other_settings(tmp_path):
+    from polypod.lab.runner import trial_key
+    from polypod.lab.trials import Trial
+    text = (boards.BOARDS_DIR / "centipede8.toml").read_text()
+    variants = {"usb0": text, "usb1": text.replace('device = "/dev/ttyUSB0"', 'device = "/dev/ttyUSB1"')
+                .replace("i2c_bus = 1 ", 'i2c_bus = "/tmp/virtual/i2c.sock" '),
+                "slower": text.replace("rate_hz = 100.0", "rate_hz = 50.0")}
+    keys = {}
+    for name, body in variants.items():
+        assert name == "usb0" or body != text                   # each edit took
+        folder = tmp_path / name
+        folder.mkdir()
+        (folder / "robot.toml").write_text(body)
+        (folder / "robot.calibration.toml").write_text('[offsets_deg]\nleg_yaw_1 = 2.0\n')
+        keys[name] = trial_key(Trial(str(folder / "robot.toml"), "flat", 0, 2, "open:10", sim="hardware"))
+    assert keys["usb0"] == keys["usb1"] and keys["slower"] != keys["usb0"]
+    (tmp_path / "usb1" / "robot.calibration.toml").write_text('[offsets_deg]\nleg_yaw_1 = 3.0\n')
+    assert trial_key(Trial(str(tmp_path / "usb1" / "robot.toml"), "flat", 0, 2, "open:10", sim="hardware")) \
+        != keys["usb0"]                                        # a new calibration is a new trial
+    simulated = [trial_key(Trial(str(tmp_path / n / "robot.toml"), "flat", 0, 2, "open:10")) for n in ("usb0", "usb1")]
+    assert simulated[0] != simulated[1]                        # a simulator's trial keeps the whole file

@@ -43,7 +43,9 @@ trial's full definition: its fields, the board file's contents (not its name or
 path), a terrain file's contents, every simulator parameter (defaults included) and
 the polypod version. A checkout changed without a version bump reuses old results:
 give a fresh file then. A trial on the robot (sim "hardware", run by `OnTheRobot`) is
-keyed by its calibration file's contents too, and its record has a `hardware` part
+keyed by its board's settings without the device paths (an adapter plugged back in as
+another ttyUSB resumes the study) and by its calibration file's contents, and its record
+has a `hardware` part
 (the displacement, how it was measured, the contacts per cycle); its cycles carry no
 displacement of their own (it is measured over the whole trial).
 """
@@ -83,16 +85,21 @@ def trial_key(t: Trial, _files: dict | None = None) -> str:
     from polypod.sim.terrain import parse_terrain
     files = {} if _files is None else _files
 
-    def digest(path) -> str:
-        path = str(path)
-        if path not in files:
-            files[path] = hashlib.sha256(Path(path).read_bytes()).hexdigest()
-        return files[path]
+    def digest(path, read=Path.read_bytes) -> str:
+        key = (str(path), read)
+        if key not in files:
+            files[key] = hashlib.sha256(read(Path(path))).hexdigest()
+        return files[key]
     fields = asdict(t)
-    fields["board"] = digest(boards.resolve(t.board))
-    if t.sim == "hardware":      # on the robot its calibration (offsets, toe thresholds) is part of the trial
-        cal = boards.calibration_path_for(boards.resolve(t.board))
+    board = boards.resolve(t.board)
+    if t.sim == "hardware":
+        # where the robot is plugged in is no part of the trial; its calibration
+        # (offsets, toe thresholds) is
+        fields["board"] = digest(board, _board_without_devices)
+        cal = boards.calibration_path_for(board)
         fields["calibration"] = digest(cal) if cal.is_file() else None
+    else:
+        fields["board"] = digest(board)
     grid = parse_terrain(t.terrain)[1]
     if grid:
         fields["terrain"] = "file:" + digest(grid)
@@ -101,6 +108,20 @@ def trial_key(t: Trial, _files: dict | None = None) -> str:
                   "polypod": __version__}
     text = json.dumps(definition, sort_keys=True, default=repr)
     return hashlib.sha256(text.encode()).hexdigest()
+
+
+def _board_without_devices(path: Path) -> bytes:
+    """A board's settings without its device paths (`buses.*.device`, `sensors.i2c_bus`):
+    an adapter plugged back in as another ttyUSB, or a new virtual robot's pseudo-terminal,
+    is the same robot walking the same trials."""
+    import tomllib
+    data = tomllib.loads(path.read_text(encoding="utf-8"))
+    for bus in data.get("buses", {}).values():
+        if isinstance(bus, dict):
+            bus.pop("device", None)
+    if isinstance(data.get("sensors"), dict):
+        data["sensors"].pop("i2c_bus", None)
+    return json.dumps(data, sort_keys=True, default=str).encode()
 
 
 # The first line of a results file: what the file is, so that a file polypod did not write
