@@ -40,8 +40,11 @@ def test_replies_that_overlap_are_a_possible_duplicate(model, timing):
         finally:
             port.close()
     assert duplicate
-    if timing == "apart":
-        assert found == number              # the first reply came whole, the second after it
+    if timing == "apart" and protocol == 2:
+        # the first reply came whole, the second after it. (A 1.0 ping reads the model
+        # number by a second transaction, which the twin's ping reply, 0.5 ms later, may
+        # fall into or miss, by a fraction of a millisecond: its model may be lost.)
+        assert found == number
 
 
 @pytest.mark.parametrize("model", MODELS)

@@ -448,15 +448,15 @@ def test_one_dropped_reply_rides_through(live, emu, board):
 def test_a_reply_later_than_its_own_timeout_is_taken_within_the_ticks_read_allowance(configured, emu, tmp_path,
                                                                                       allowed):
     from polypod.hal.budget import read_allowance_ms
-    # at 20 Hz a tick's reads may take 31.94 + 37.5 - 35.97 = 33.47 ms (hal.budget)
-    board = emulator_board(tmp_path, emu.path, edit=lambda t: t.replace("rate_hz = 100.0", "rate_hz = 20.0"))
+    # at 5 Hz a tick's reads may take 31.94 + 150 - 35.97 = 145.97 ms (hal.budget)
+    board = emulator_board(tmp_path, emu.path, edit=lambda t: t.replace("rate_hz = 100.0", "rate_hz = 5.0"))
     j, ev, clock = configured(board, read_allowance_ms=read_allowance_ms(board) if allowed else None)
     j.activate()
     j.read()
     tick(j, clock)                                 # the XL health; leg_yaw_1 (ID 13) is next
     port = j.buses[0].port
     port.port.latency_ms = 0.1                     # an AX read's own timeout: 0.16 + 0.1 ms
-    emu.servo(13).table[emu.servo(13).t.RETURN_DELAY] = 250   # it answers after 0.5 ms
+    emu.servo(13).delay_replies(1, 0.05)           # its reply reaches the port 50 ms late
     present = tick(j, clock)
     got = [board.joint_names[k] for k, p in enumerate(present) if p is not None]
     if allowed:

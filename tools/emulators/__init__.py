@@ -6,6 +6,7 @@ drivers in hal/ or with the servo catalogue: their independence is what makes th
 tests worth anything."""
 from __future__ import annotations
 
+import os
 import re
 from pathlib import Path
 
@@ -48,6 +49,25 @@ class Events(list):
 
     def kinds(self, kind):
         return [e for e in self if e["kind"] == kind]
+
+
+# The emulators stand for devices, which answer in bounded time whatever load the host
+# carries. Where the system permits it (root, or CAP_SYS_NICE), their serving threads
+# run at a low real-time priority: above every normal process (CPU hogs, a loaded CI
+# machine), below the firmware's own loop (SCHED_FIFO 50 by default).
+SERVE_PRIORITY = 10
+
+
+def serve_promptly() -> None:
+    """Called first in an emulator's serving thread: SCHED_FIFO for that thread (on
+    Linux pid 0 is the calling thread) unless it already has a real-time policy (a
+    process started at one, as `polypod bench` starts the virtual robot); where that is
+    not permitted, nothing changes."""
+    try:
+        if os.sched_getscheduler(0) == os.SCHED_OTHER:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(SERVE_PRIORITY))
+    except (AttributeError, OSError):          # not Linux, or not permitted
+        pass
 
 
 # A latency allowance for boards that point at the emulator: the emulator answers from

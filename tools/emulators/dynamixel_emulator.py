@@ -24,6 +24,8 @@ import time
 import tty
 from collections import Counter
 
+from polypod.emulators import serve_promptly
+
 # ------------------------------------------------------------------ framing (e-manual)
 HEADER1 = b"\xff\xff"
 HEADER2 = b"\xff\xff\xfd\x00"
@@ -193,6 +195,7 @@ class Servo:
         self._set_baud_register(baud)
         self.silent = False
         self._drops = 0
+        self._late = (0, 0.0)      # (replies left, seconds each reaches the host late)
         self._hw_error = 0
         self._registered: tuple[int, bytes] | None = None
         self.goal_history: list[tuple[float, int]] = []
@@ -241,6 +244,11 @@ class Servo:
     def drop_replies(self, n: int) -> None:
         """Execute the next n instructions addressed to this servo but send no reply."""
         self._drops += n
+
+    def delay_replies(self, n: int, by_s: float) -> None:
+        """The next n replies of this servo reach the host `by_s` late (the host's tty
+        layer held them: the servo itself is never late)."""
+        self._late = (n, by_s)
 
     @property
     def hardware_error(self) -> int:
@@ -588,6 +596,7 @@ class DynamixelEmulator:
 
     # ---- serving
     def _serve(self) -> None:
+        serve_promptly()
         buf = bytearray()
         last_rx = time.monotonic()
         while not self._stop.is_set():
@@ -644,6 +653,14 @@ class DynamixelEmulator:
             by_id.setdefault(servo.id, []).append((servo, data))
         baud = self.baud_now() or 1_000_000
         for replies in by_id.values():
+            late_s = 0.0
+            for servo, _ in replies:
+                n, by_s = servo._late
+                if n:
+                    servo._late = (n - 1, by_s)
+                    late_s = max(late_s, by_s)
+            if late_s:
+                time.sleep(late_s)
             if len(replies) > 1 and self.shared_id == "interleave":
                 self._interleave(replies, baud)
                 continue

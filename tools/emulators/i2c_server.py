@@ -13,6 +13,8 @@ import os
 import socket
 import threading
 
+from polypod.emulators import serve_promptly
+
 
 class I2CSocketServer:
     """Context manager: `with I2CSocketServer(path, {0x5A: model}) as srv:` serves until exit.
@@ -54,6 +56,7 @@ class I2CSocketServer:
             threading.Thread(target=self._serve, args=(conn,), daemon=True).start()
 
     def _serve(self, conn) -> None:
+        serve_promptly()
         with conn, conn.makefile("rwb") as f:
             for line in f:
                 try:
