@@ -56,7 +56,7 @@ def _port_class():
             packets_written = 0
             replies_until_ms: float | None = None   # a tick's reads: replies awaited until then
             own_timeout_ms = 0.0
-            late_replies = 0       # came after their own timeout, within the tick's read allowance
+            late_replies = 0       # came after their own timeout, and were taken all the same
             _late_counted = False
 
             def setPacketTimeout(self, packet_length):

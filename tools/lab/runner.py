@@ -45,9 +45,8 @@ the polypod version. A checkout changed without a version bump reuses old result
 give a fresh file then. A trial on the robot (sim "hardware", run by `OnTheRobot`) is
 keyed by its board's settings without the device paths (an adapter plugged back in as
 another ttyUSB resumes the study) and by its calibration file's contents, and its record
-has a `hardware` part
-(the displacement, how it was measured, the contacts per cycle); its cycles carry no
-displacement of their own (it is measured over the whole trial).
+has a `hardware` part (the displacement, how it was measured, the contacts per cycle);
+its cycles carry no displacement of their own (it is measured over the whole trial).
 """
 from __future__ import annotations
 
