@@ -20,7 +20,8 @@ port is tried), --id, --baud and --protocol (default: whichever answers, 2.0 fir
 The names, addresses, ranges and memory areas come from the servo catalogue
 (`polypod.boards.servos`); what the servo's table forbids is refused before anything
 is sent, in one line with the reason; with --board, so are angle limits and moves
-beyond the joint's limits in the board (unless --force).
+beyond the joint's limits in the board (unless --force). The table itself, item by
+item, is `servo_table.Servo`; here are the connection and the actions.
 """
 from __future__ import annotations
 
@@ -31,227 +32,21 @@ from polypod.boards.servos import XL_OPERATING_MODES
 from polypod.cli import calibrate
 from polypod.cli.calibrate import SERVO_BAUDS, Prompt, _id_type, _latency
 from polypod.cli.common import number
+from polypod.cli.servo_table import LIMIT_ITEMS, Servo, ServoError, baud_text, decode, unit_of
 
 DEFAULT_SPEED_DEG_S = 30.0
 DEFAULT_BAUD = 1_000_000
 # One servo, by hand: a reply that does not come costs this wait, one that comes costs
 # nothing, so be generous (a loaded machine or an emulator can answer late).
 REPLY_WAIT_MS = 50.0
-READ_RETRIES = 2
 # written by hand only after the old and new values were shown and confirmed: the
 # EEPROM items (kept at power-off) and the one RAM item that silences the servo
 CONFIRMED_RAM_ITEMS = ("status_return_level",)
-LIMIT_ITEMS = {"cw_angle_limit": "min", "min_position_limit": "min", "ccw_angle_limit": "max",
-               "max_position_limit": "max"}
 # what `watch` reads, per protocol: (column, item)
 WATCHED = {1: (("speed_rpm", "present_speed"), ("load_pct", "present_load"), ("voltage_v", "present_voltage"),
                ("temperature_c", "present_temperature")),
            2: (("speed_rpm", "present_velocity"), ("load_pct", "present_load"),
                ("voltage_v", "present_input_voltage"), ("temperature_c", "present_temperature"))}
-
-
-class ServoError(ValueError):
-    """One line naming the servo and the reason (polypod.cli prints it, exit 2)."""
-
-
-class Servo:
-    """One servo on an open port: its ID, protocol, catalogue model and control table,
-    and, with a board, the joint it drives."""
-
-    def __init__(self, port, dxl_id: int, protocol: int, model, table: dict, joint=None, board_path: str = ""):
-        self.port, self.id, self.protocol, self.model, self.table = port, dxl_id, protocol, model, table
-        self.joint, self.board_path = joint, board_path
-
-    def where(self) -> str:
-        return f"ID {self.id} ({self.model.product}, protocol {self.protocol}.0, {self.port.baud} bps)"
-
-    def item(self, name: str):
-        key = name.strip().lower().replace(" ", "_").replace("-", "_")
-        if key not in self.table:
-            raise ServoError(f"{self.model.product} has no item {name!r}; its items: {', '.join(self.table)}")
-        return self.table[key]
-
-    # ---- reading
-    def read(self, name: str) -> int:
-        it = self.item(name)
-        return self.read_items([it])[it.name]
-
-    def read_items(self, items) -> dict[str, int]:
-        """{name: value} of `items` (signs decoded), by one read spanning them all."""
-        return {it.name: decode(it, raw) for it, raw in zip(items, self.read_raw(items))}
-
-    def read_raw(self, items) -> list[int]:
-        """The registers of `items` as stored, by one read spanning them all."""
-        lo = min(it.addr for it in items)
-        hi = max(it.addr + it.size for it in items)
-        raw = self.port.read(self.id, self.protocol, lo, hi - lo, retries=READ_RETRIES)
-        if raw is None:
-            self._silent("the read of " + ", ".join(it.name for it in items))
-        return [(raw >> 8 * (it.addr - lo)) & ((1 << 8 * it.size) - 1) for it in items]
-
-    def try_read(self, name: str) -> int | None:
-        try:
-            return self.read(name)
-        except ServoError:
-            return None
-
-    def _silent(self, what: str):
-        if self.port.answers_ping(self.id, self.protocol):
-            raise ServoError(f"{self.where()} answers pings but not {what}: its status return level may be 0; "
-                             f"polypod servo write status_return_level 2 --id {self.id} --yes brings it back")
-        raise ServoError(f"{self.where()} did not answer {what}: check its cable and power")
-
-    # ---- checking and writing
-    def check(self, name: str, value: int, force: bool = False) -> None:
-        """What the servo's table (and the board, unless `force`) forbids: ServoError."""
-        it = self.item(name)
-        if not it.writable:
-            raise ServoError(f"{it.name} of the {self.model.product} is read-only")
-        if not it.lo <= value <= it.hi:
-            raise ServoError(f"{it.name} of the {self.model.product} takes {it.lo}..{it.hi}, not {value}")
-        if it.name == "id":
-            raise ServoError("a new ID goes through polypod calibrate set-id, which checks that no other servo "
-                             "has it")
-        if it.name == "operating_mode" and value not in XL_OPERATING_MODES:
-            raise ServoError("operating_mode takes " + ", ".join(f"{k} ({v})" for k, v in XL_OPERATING_MODES.items())
-                             + f", not {value}")
-        if it.name == "baud_rate" and value not in self.model.baud_codes.values():
-            raise ServoError(f"baud_rate code {value} is not one dynamixel-sdk can talk at; codes: "
-                             + ", ".join(f"{c} ({b} bps)" for b, c in sorted(self.model.baud_codes.items())))
-        if it.eeprom and self.protocol == 2 and self.read("torque_enable"):
-            raise ServoError(f"{it.name} is in EEPROM, which the {self.model.product} takes only with torque off: "
-                             f"polypod servo torque off --id {self.id} first")
-        if it.name == "goal_position":
-            lo, hi = self.angle_limits()
-            if not lo <= value <= hi:
-                raise ServoError(f"goal_position {value} is outside the servo's own angle limits {lo}..{hi} "
-                                 f"({self.limit_names()})")
-        if self.joint is not None and not force and (it.name == "goal_position" or it.name in LIMIT_ITEMS):
-            lo, hi = self.joint_ticks()
-            side = LIMIT_ITEMS.get(it.name)
-            if (side != "max" and value < lo) or (side != "min" and value > hi):
-                raise ServoError(f"{it.name} {value} = {self.deg(value):+.1f} deg is beyond {self.joint_limits()}; "
-                                 "--force writes it anyway")
-
-    def write(self, name: str, value: int, force: bool = False) -> None:
-        """Write after the checks; ServoError with the reason. A reply that does not come
-        is not yet a fault: the item is read back (a status return level below 2 answers
-        no write, and a reply can be lost)."""
-        it = self.item(name)
-        self.check(it.name, value, force)
-        error = self.port.write_status(self.id, self.protocol, it.addr, it.size, value & ((1 << 8 * it.size) - 1))
-        if error is None:
-            if it.name == "status_return_level" and value == 0:    # what level 0 looks like: pings only
-                done = self.port.read(self.id, self.protocol, it.addr, 1, retries=1) is None \
-                    and self.port.answers_ping(self.id, self.protocol)
-            else:
-                done = self.try_read(it.name) == value
-            if done:
-                return
-            self._silent(f"the write of {it.name}")
-        refused = refusal(self.protocol, error)
-        if refused:
-            raise ServoError(f"{self.where()} refused {it.name} = {value}: {refused}")
-
-    # ---- angles
-    def limit_names(self) -> str:
-        return "cw_angle_limit, ccw_angle_limit" if self.model.name == "ax12a" \
-            else "min_position_limit, max_position_limit"
-
-    def angle_limits(self) -> tuple[int, int]:
-        if self.model.name == "ax12a":
-            v = self.read_items([self.item("cw_angle_limit"), self.item("ccw_angle_limit")])
-            lo, hi = v["cw_angle_limit"], v["ccw_angle_limit"]
-            if lo == hi == 0:
-                raise ServoError(f"{self.where()} is in wheel mode (both angle limits 0): it takes no position")
-            return lo, hi
-        v = self.read_items([self.item("max_position_limit"), self.item("min_position_limit")])
-        return v["min_position_limit"], v["max_position_limit"]
-
-    def deg(self, ticks: int) -> float:
-        """Degrees from the servo's centre: the one convention of this command."""
-        return (ticks - self.model.centre_ticks) / self.model.ticks_per_deg
-
-    def angle(self, ticks: int) -> str:
-        return f"{ticks} ticks = {self.deg(ticks):+.1f} deg from the centre"
-
-    def joint_ticks(self) -> tuple[int, int]:
-        """The board joint's limits as this servo's ticks (what `calibrate setup` writes)."""
-        from polypod.hal.dynamixel_table import joint_to_ticks
-        a, b = joint_to_ticks(self.joint, self.joint.min_rad)[0], joint_to_ticks(self.joint, self.joint.max_rad)[0]
-        return min(a, b), max(a, b)
-
-    def joint_limits(self) -> str:
-        import math
-        j, (lo, hi) = self.joint, self.joint_ticks()
-        return (f"{j.name}'s joint limits in {self.board_path} "
-                f"({math.degrees(j.min_rad):g}..{math.degrees(j.max_rad):g} deg joint angle = {lo}..{hi} ticks = "
-                f"{self.deg(lo):+.1f}..{self.deg(hi):+.1f} deg from the centre)")
-
-    # ---- what a value means
-    def meaning(self, it, value: int | None) -> str:
-        """A value in its units (angles about the centre), or what a code stands for."""
-        from polypod.boards.servos import STATUS_RETURN_LEVELS
-        from polypod.hal.dynamixel_table import AX_STATUS_BIT_NAMES, XL_ERROR_NAMES
-        if value is None:
-            return "unknown (no reply)"
-        if it.position:
-            return f"{self.deg(value):+.1f} deg from the centre"
-        named = {"baud_rate": lambda v: baud_text(self.model, v),
-                 "operating_mode": lambda v: XL_OPERATING_MODES.get(v, ""),
-                 "status_return_level": lambda v: STATUS_RETURN_LEVELS.get(v, ""),
-                 "torque_enable": lambda v: "on" if v else "off", "led": lambda v: "on" if v else "off",
-                 "drive_mode": lambda v: "reverse" if v & 1 else "normal",
-                 "protocol_type": lambda v: f"Protocol {v}.0" if v in (1, 2) else ""}
-        bits = {"alarm_led": AX_STATUS_BIT_NAMES, "hardware_error_status": XL_ERROR_NAMES,
-                "shutdown": AX_STATUS_BIT_NAMES if self.protocol == 1 else XL_ERROR_NAMES}
-        if it.name in named:
-            return named[it.name](value)
-        if value == 0 and it.name in ("moving_speed", "profile_velocity", "profile_acceleration"):
-            return "no limit"                       # 0: the servo's full speed, no profile
-
-        if it.name in bits:
-            return ", ".join(n for bit, n in bits[it.name] if value & bit) or "none"
-        scale, unit = unit_of(it)
-        return f"{value * scale:g} {unit}" if unit else ""
-
-    def shown(self, it, value: int | None) -> str:
-        """`value (meaning)`, or for an angle `N ticks = X deg from the centre`."""
-        if value is not None and it.position:
-            return self.angle(value)
-        text = self.meaning(it, value)
-        return "unknown (no reply)" if value is None else f"{value} ({text})" if text else str(value)
-
-
-def unit_of(it) -> tuple[float, str]:
-    """(what one count is worth, in which unit): "0.1 V" -> (0.1, "V"), "deg C" -> (1, "deg C")."""
-    head, _, rest = it.unit.partition(" ")
-    try:
-        return float(head), rest
-    except ValueError:
-        return 1.0, it.unit
-
-
-def decode(it, raw: int) -> int:
-    """A register's value: two's complement where signed, sign and magnitude where the
-    catalogue names the direction bit (AX-12A speed and load)."""
-    if it.signed and raw >= 1 << (8 * it.size - 1):
-        return raw - (1 << (8 * it.size))
-    if it.sign_bit is not None and raw & (1 << it.sign_bit):
-        return -(raw & ((1 << it.sign_bit) - 1))
-    return raw
-
-
-def refusal(protocol: int, error: int) -> str:
-    from polypod.hal.dynamixel_table import refusal_text
-    return refusal_text(protocol, error)
-
-
-def baud_text(model, code: int) -> str:
-    for bps, c in model.baud_codes.items():
-        if c == code:
-            return f"{bps} bps"
-    return f"code {code}, no rate dynamixel-sdk sets"
 
 
 # ---------------------------------------------------------------- connecting
