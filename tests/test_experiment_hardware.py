@@ -176,6 +176,11 @@ def child(robot, tmp_path, cli_env, *extra):
                             stderr=subprocess.PIPE)
 
 
+def type_line(proc, line: bytes) -> None:
+    proc.stdin.write(line + b"\n")
+    proc.stdin.flush()
+
+
 def wait_for(proc, text: str, seen: bytearray, timeout_s: float = 60.0) -> None:
     deadline = time.monotonic() + timeout_s
     while text.encode() not in seen:
@@ -191,11 +196,9 @@ def test_ctrl_c_at_a_prompt_stops_with_130_and_keeps_what_was_walked(robot, tmp_
     proc = child(robot, tmp_path, cli_env, "--cycles", "1")
     seen = bytearray()
     wait_for(proc, PLACE, seen)
-    proc.stdin.write(b"\n")
-    proc.stdin.flush()
+    type_line(proc, b"")
     wait_for(proc, "body lengths (0.5bl): ", seen)
-    proc.stdin.write(b"0.1\n")
-    proc.stdin.flush()
+    type_line(proc, b"0.1")
     wait_for(proc, "trial 2 of 4", seen)
     wait_for(proc, "q stop): ", seen)
     proc.send_signal(signal.SIGINT)
@@ -213,8 +216,7 @@ def test_ctrl_c_while_walking_stops_the_robot_safely_and_records_nothing(robot, 
     proc = child(robot, tmp_path, cli_env, "--cycles", "3")
     seen = bytearray()
     wait_for(proc, PLACE, seen)
-    proc.stdin.write(b"\n")
-    proc.stdin.flush()
+    type_line(proc, b"")
     wait_for(proc, "cycle 1: gamma", seen)             # walking, in its second cycle
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=60)

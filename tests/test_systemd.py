@@ -207,7 +207,7 @@ def test_the_service_walks_feeds_the_watchdog_and_runs_real_time(robot):
     assert robot.show("polypod-virtual.service", "ActiveState")["ActiveState"] == "active"
     text = robot.wait_journal("polypod.service", r"cycle 2: gamma", since=start)
     board = f"/run/polypod-virtual/{BOARD_NAME}"
-    assert f"run: centipede12 on the hardware" in text and "cycle 1: gamma" in text
+    assert "run: centipede12 on the hardware" in text and "cycle 1: gamma" in text
     assert "real-time: SCHED_FIFO priority 50, memory " in text, text
     # LimitMEMLOCK=infinity raises the hard limit, which takes CAP_SYS_RESOURCE in the
     # container's systemd: where the host's sandbox withholds it, the one warning says so

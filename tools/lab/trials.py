@@ -206,11 +206,15 @@ def track_displacement(path, since_unix_s: float) -> tuple[float, str]:
     return metres, f"tracking file {path}: {len(samples)} samples over {samples[-1][0] - samples[0][0]:.2f} s"
 
 
-def _ask(text: str) -> str | None:
-    """A question on stderr, the answer from stdin; None at the end of stdin."""
+def _ask(text: str, at_end: str) -> str:
+    """A question on stderr, the answer from stdin; at the end of stdin, `at_end` said
+    and the trials stopped."""
     print(text, end="", file=sys.stderr, flush=True)
     line = sys.stdin.readline()
-    return None if line == "" else line.strip()
+    if line == "":
+        _say(at_end)
+        raise Stop
+    return line.strip()
 
 
 def _say(text: str) -> None:
@@ -271,11 +275,7 @@ class OnTheRobot:
             question, allowed = f"  all {len(items)} trials here walked; Enter goes on ({redo}q stop): ", "q"
         allowed += "r" if last is not None else ""
         while True:
-            answer = _ask(question)
-            if answer is None:
-                _say("  stdin ended: stopping")
-                raise Stop
-            answer = answer.lower()
+            answer = _ask(question, "  stdin ended: stopping").lower()
             if answer == "q":
                 raise Stop
             if answer == "" or answer in allowed:
@@ -306,10 +306,7 @@ class OnTheRobot:
         question = (f"  displacement: Enter reads it from {self.tracking}, or type it in {units}: " if self.tracking
                     else f"  displacement from the start, forward, in {units}: ")
         while True:
-            answer = _ask(question)
-            if answer is None:
-                _say("  stdin ended: stopping; this trial is not recorded")
-                raise Stop
+            answer = _ask(question, "  stdin ended: stopping; this trial is not recorded")
             try:
                 if answer == "" and self.tracking:
                     return track_displacement(self.tracking, started_unix_s)
