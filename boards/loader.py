@@ -209,8 +209,6 @@ def _joints(r: Reader, raw, n: int, buses) -> list[Joint]:
         if j["bus"] not in {b.name for b in buses}:
             raise r.fail(f"{key}.bus", f"{j['bus']!r} is not a declared bus; buses: "
                          + ", ".join(b.name for b in buses))
-        if j["model"] == "ax12a" and j["id"] == 253:
-            raise r.fail(f"{key}.id", "an AX-12A must never have ID 253")
         other = ids.get((j["bus"], j["id"]))
         if other:
             raise r.fail(f"{key}.id", f"ID {j['id']} on bus {j['bus']} is already {other}; give each servo its own ID")

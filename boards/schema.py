@@ -108,7 +108,8 @@ SCHEMA: dict[str, dict[str, tuple]] = {
         "address": (int, REQUIRED, lambda v: 0x5A <= v <= 0x5D, "an MPR121 address 0x5A..0x5D"),
     },
     "joint": {
-        "model": (str, REQUIRED, lambda v: v in MODELS, "one of " + ", ".join(MODELS)),
+        "model": (str, REQUIRED, lambda v: v in MODELS, "one of " + ", ".join(MODELS)
+                  + " (docs/boards.md lists the models)"),
         "bus": (str, REQUIRED, *_ANY),
         "id": (int, REQUIRED, lambda v: 0 <= v <= 252, "an ID from 0 to 252"),
         "orientation": (int, 1, lambda v: v in (1, -1), "+1 or -1"),

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 from polypod.boards.servos import MODELS
 from polypod.hal.dynamixel import HEALTH_PERIOD_S, xl_read_period_s
-from polypod.hal.dynamixel_table import AX_HEALTH_SIZE, XL_HEALTH_SIZE, XL_POS_HEALTH_SIZE
+from polypod.hal.dynamixel_table import health_span, voltage_span
 from polypod.hal.interfaces import HalConfigError
 from polypod.hal.mpr121 import MODE_CHECK_PERIOD_S
 
@@ -64,6 +64,11 @@ def i2c_block_read_bits(n: int) -> int:
     return 1 + 9 + 9 + 1 + 9 + 9 * n + 1
 
 
+def _names(joints) -> str:
+    """The servo models of a protocol group, as ROBOTIS spells them: "AX-12A", "XL430-W250/2XL430-W250"."""
+    return "/".join(dict.fromkeys(MODELS[j.model].product for j in joints))
+
+
 def _uart_ms(n_bytes: int, baud: int) -> float:
     return n_bytes * BITS_PER_UART_BYTE / baud * 1e3
 
@@ -78,6 +83,9 @@ def transactions(board, sync_read_xl: bool | None = None) -> list[Transaction]:
         joints = [j for j in board.joints if j.bus == bus.name]
         ax = [j for j in joints if MODELS[j.model].protocol == 1]
         xl = [j for j in joints if MODELS[j.model].protocol == 2]
+        ax_name, xl_name = _names(ax), _names(xl)
+        ax_model = MODELS[ax[0].model] if ax else None
+        xl_model = MODELS[xl[0].model] if xl else None
         lat = bus.latency_ms
 
         def add(what, b_out, b_in, every, slot=""):
@@ -85,20 +93,20 @@ def transactions(board, sync_read_xl: bool | None = None) -> list[Transaction]:
             out.append(Transaction(bus.name, what, b_out, b_in, t, every, slot))
 
         if ax:
-            add(f"1.0 sync write, {len(ax)} AX-12A goals", sync_write1(len(ax), 2), 0, 1)
+            add(f"1.0 sync write, {len(ax)} {ax_name} goals", sync_write1(len(ax), ax_model.position_size), 0, 1)
         if xl:
-            add(f"2.0 sync write, {len(xl)} XL430 goals", sync_write2(len(xl), 4), 0, 1)
+            add(f"2.0 sync write, {len(xl)} {xl_name} goals", sync_write2(len(xl), xl_model.position_size), 0, 1)
         if xl and sync_read_xl:
-            add(f"2.0 sync read, {len(xl)} XL430 positions", *sync_read2(len(xl), 4), 1)
-            add("  same, with voltage and temperature", *sync_read2(len(xl), XL_POS_HEALTH_SIZE), health_every,
-                "xlpos")
+            add(f"2.0 sync read, {len(xl)} {xl_name} positions", *sync_read2(len(xl), xl_model.position_size), 1)
+            add("  same, with voltage and temperature", *sync_read2(len(xl), health_span(xl_model)[1]),
+                health_every, "xlpos")
         if ax:
-            add("1.0 read, one AX-12A position (round-robin)", *read1(2), 1, "other")
-            add("  same, with its voltage and temperature", *read1(AX_HEALTH_SIZE),
+            add(f"1.0 read, one {ax_name} position (round-robin)", *read1(ax_model.position_size), 1, "other")
+            add("  same, with its voltage and temperature", *read1(health_span(ax_model)[1]),
                 max(health_every, len(ax)) / len(ax), "other")
         if xl and not sync_read_xl:      # often enough that a silence past the error budget is seen
-            add(f"2.0 sync read, {len(xl)} XL430 voltage and temperature", *sync_read2(len(xl), XL_HEALTH_SIZE),
-                max(1.0, xl_read_period_s(bus) * rate), "other")
+            add(f"2.0 sync read, {len(xl)} {xl_name} voltage and temperature",
+                *sync_read2(len(xl), voltage_span(xl_model)[1]), max(1.0, xl_read_period_s(bus) * rate), "other")
     s = board.sensors
     for chip in s.chips:
         es = [leg.electrode for leg in board.legs if leg.chip == chip.name]
@@ -130,7 +138,7 @@ def worst_tick_ms(board, sync_read_xl: bool | None = None) -> dict[str, float]:
     for (bus, slot), ms in slots.items():
         if slot == "xlpos":   # replaces the plain XL position sync read on its tick
             plain = next(t.time_ms for t in transactions(board, sync_read_xl)
-                         if t.bus == bus and "XL430 positions" in t.what)
+                         if t.bus == bus and t.what.startswith("2.0 sync read") and t.what.endswith(" positions"))
             ms -= plain
         per_bus[bus] = per_bus.get(bus, 0.0) + ms
     return per_bus

@@ -1,12 +1,13 @@
-"""The Dynamixel joints backend: AX-12A (Protocol 1.0), XL430 and 2XL430 (2.0).
+"""The Dynamixel joints backend: every model of the catalogue, Protocol 1.0 and 2.0.
 
 Per tick and bus:
 
     write: ONE sync write per protocol (goal positions), no reply
-    read:  ONE other transaction: the next AX-12A round-robin (its voltage and
-           temperature ride along about once a second), or once a second the
-           XL430s' health by one sync read, or a re-read of a servo whose last
-           reply was missing; plus one sync read of XL430 positions if asked for
+    read:  ONE other transaction: the next Protocol 1.0 round-robin read (its
+           voltage and temperature ride along about once a second), or once a
+           second the 2.0 servos' health by one sync read, or a re-read of a servo
+           whose last reply was missing; plus one sync read of the 2.0 servos'
+           positions if asked for
 
 The servo facts are the catalogue's (`polypod.boards.servos`), what the registers
 mean is `dynamixel_table`'s, the port and its transactions `dynamixel_port`'s.
@@ -16,14 +17,11 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from polypod.boards.servos import (MODELS, XL_DRIVE_MODE, XL_HARDWARE_ERROR, XL_HOMING_OFFSET, XL_OPERATING_MODE,
-                                   XL_POSITION_MODE, XL_PRESENT_POSITION, XL_PRESENT_VOLTAGE, XL_PROFILE_ACCELERATION,
-                                   ServoModel, product)
+from polypod.boards.servos import MODELS, POSITION_MODE, ServoModel, product
 from polypod.hal.dynamixel_port import DxlPort, latency_timer_ms, latency_timer_path, open_port
 from polypod.hal.dynamixel_scan import answer, duplicate_text, pings_only_text, recheck
-from polypod.hal.dynamixel_table import (AX_HEALTH_SIZE, AX_HW_BITS, XL_ALERT, XL_HEALTH_SIZE, XL_POS_HEALTH_SIZE,
-                                         decode_status, error_names, joint_to_ticks, signed32,
-                                         ticks_to_joint)
+from polypod.hal.dynamixel_table import (AX_HW_BITS, XL_ALERT, decode_status, error_names, health_span,
+                                         joint_to_ticks, judge, signed32, ticks_to_joint, voltage_span)
 from polypod.hal.interfaces import HalConfigError, HalFault
 
 STATUS_RETURN_ALL = 2    # every instruction answered: configuration writes are confirmed
@@ -47,25 +45,24 @@ def configure_servo(port: DxlPort, joint, where: str) -> None:
     lo, hi = min(lo, hi), max(lo, hi)
     # the status return level first: a servo left at 0 or 1 answers no write, so this one
     # is checked by reading it back (RAM on the XL430, and the AX-12A has no EEPROM lock)
-    if not port.write(joint.id, p, m.status_return_addr, 1, STATUS_RETURN_ALL, retries=1) and \
-            port.read(joint.id, p, m.status_return_addr, 1, retries=1) != STATUS_RETURN_ALL:
+    level = m.role("status_return").addr
+    if not port.write(joint.id, p, level, 1, STATUS_RETURN_ALL, retries=1) and \
+            port.read(joint.id, p, level, 1, retries=1) != STATUS_RETURN_ALL:
         _refused(port, joint, where, "status return level 2")
-    steps = [("torque off", m.torque_enable_addr, 1, 0),   # before EEPROM: 2.0 locks it while torque is on
-             ("return delay 0", m.return_delay_addr, 1, 0)]
+    steps = [("torque off", "torque_enable", 0),   # before EEPROM: 2.0 locks it while torque is on
+             ("return delay 0", "return_delay", 0)]
     if p == 2:
         # the board is the one source of direction and offset: nothing servo-side may shift them
-        steps += [("position mode", XL_OPERATING_MODE, 1, XL_POSITION_MODE),
-                  ("drive mode", XL_DRIVE_MODE, 1, 0),
-                  ("homing offset 0", XL_HOMING_OFFSET, 4, 0),
-                  ("profile acceleration 0", XL_PROFILE_ACCELERATION, 4, 0)]
+        steps += [("position mode", "operating_mode", POSITION_MODE), ("drive mode", "drive_mode", 0),
+                  ("homing offset 0", "homing_offset", 0), ("profile acceleration 0", "profile_acceleration", 0)]
     # angle limits from the board (AX: also keeps it out of wheel mode, both 0)
-    steps += [("min angle limit", m.min_limit_addr, m.limit_size, lo),
-              ("max angle limit", m.max_limit_addr, m.limit_size, hi),
-              # speed 0 = no servo-side profile (AX: full speed; XL: infinite profile
+    steps += [("min angle limit", "min_limit", lo), ("max angle limit", "max_limit", hi),
+              # speed 0 = no servo-side profile (1.0: full speed; 2.0: infinite profile
               # velocity): the firmware streams the trajectory at the loop rate
-              ("speed", m.speed_addr, m.speed_size, 0)]
-    for what, addr, size, value in steps:
-        if not port.write(joint.id, p, addr, size, value, retries=1):
+              ("speed", "speed_limit", 0)]
+    for what, role, value in steps:
+        it = m.role(role)
+        if not port.write(joint.id, p, it.addr, it.size, value, retries=1):
             _refused(port, joint, where, what)
 
 
@@ -235,7 +232,7 @@ class DynamixelJoints:
             self._write_bus(bus, goals, count=False)
             for s in bus.servos:
                 p = s.model.protocol
-                if not port.write(s.id, p, s.model.torque_enable_addr, 1, 1, retries=1):
+                if not port.write(s.id, p, s.model.role("torque_enable").addr, 1, 1, retries=1):
                     raise HalFault(f"{s.name} (ID {s.id} on {bus.cfg.device}) did not take torque on "
                                    f"(status 0x{port.last_error:02X}): check it for a hardware error", s.name)
         self._pose = pose
@@ -243,11 +240,13 @@ class DynamixelJoints:
     def _read_all_positions(self, bus: _Bus) -> dict[int, int]:
         port, out = bus.port, {}
         if bus.xl:
-            for i, (v, _e) in port.sync_read(XL_PRESENT_POSITION, 4, [s.id for s in bus.xl], retries=2).items():
+            present = bus.xl[0].model.role("present")
+            for i, (v, _e) in port.sync_read(present.addr, present.size, [s.id for s in bus.xl], retries=2).items():
                 if v is not None:
                     out[i] = signed32(v)
         for s in bus.ax:
-            v = port.read(s.id, 1, s.model.present_addr, 2, retries=2)
+            present = s.model.role("present")
+            v = port.read(s.id, 1, present.addr, present.size, retries=2)
             if v is not None:
                 out[s.id] = v
         for s in bus.servos:
@@ -269,7 +268,7 @@ class DynamixelJoints:
                 for s in group:
                     params += [s.id, 0]
                 try:
-                    bus.port.sync_write(protocol, group[0].model.torque_enable_addr, 1, params)
+                    bus.port.sync_write(protocol, group[0].model.role("torque_enable").addr, 1, params)
                 except Exception as e:  # a dead port must not stop the others from being switched off
                     self.emit("error", bus=bus.cfg.name, message=f"torque off failed on {bus.cfg.device}: {e}")
 
@@ -302,10 +301,11 @@ class DynamixelJoints:
                 t = int(base + scale * a)
                 t = 0 if t < 0 else top if t > top else t
                 params[off] = t & 0xFF
-                params[off + 1] = t >> 8    # the upper bytes of an XL goal (0..4095) stay 0
+                params[off + 1] = t >> 8    # the upper bytes of a 2.0 goal (0..4095) stay 0
             ok = False
             try:
-                ok = bus.port.sync_write(protocol, plan[0][0].model.goal_addr, plan[0][0].model.position_size, params)
+                goal = plan[0][0].model.role("goal")
+                ok = bus.port.sync_write(protocol, goal.addr, goal.size, params)
             except OSError as e:          # serial.SerialException is an OSError
                 raise HalFault(f"bus {bus.cfg.name} ({bus.cfg.device}): write failed ({e}): check the USB "
                                "adapter and its cable", bus.cfg.name) from None
@@ -385,14 +385,14 @@ class DynamixelJoints:
 
     def _ax_read(self, bus: _Bus, s: _Servo, now: float, out: list) -> None:
         health = now - s.health_t >= HEALTH_PERIOD_S
-        size = AX_HEALTH_SIZE if health else 2
-        value, error = bus.port.read_status(s.id, 1, s.model.present_addr, size)
+        addr, size = health_span(s.model) if health else (s.model.role("present").addr, s.model.position_size)
+        value, error = bus.port.read_status(s.id, 1, addr, size)
         self.counters["transactions"] += 1
         if value is None:
             self._failed(bus, s, now, error)
             return
         self._answered(s, now)
-        ticks, volt, temp = decode_status(s.model, s.model.present_addr, size, value)
+        ticks, volt, temp = decode_status(s.model, addr, size, value)
         out[s.index] = ticks_to_joint(s.joint, ticks)
         s.hw_bits = error & AX_HW_BITS
         if health:
@@ -404,12 +404,13 @@ class DynamixelJoints:
                       health: bool) -> None:
         if not group:
             return
+        m = group[0].model      # the 2.0 family shares these addresses
         if positions and health:
-            addr, size = XL_PRESENT_POSITION, XL_POS_HEALTH_SIZE
+            addr, size = health_span(m)
         elif positions:
-            addr, size = XL_PRESENT_POSITION, 4
+            addr, size = m.role("present").addr, m.position_size
         else:
-            addr, size = XL_PRESENT_VOLTAGE, XL_HEALTH_SIZE
+            addr, size = voltage_span(m)
         got = bus.port.sync_read(addr, size, [s.id for s in group])
         self.counters["transactions"] += 1
         for s in group:
@@ -426,7 +427,7 @@ class DynamixelJoints:
                 s.voltage_v, s.temperature_c = volt, temp
             if error & XL_ALERT:
                 if s.hw_bits <= 0 or health:   # read the cause once, then once per health period
-                    bits = bus.port.read(s.id, 2, XL_HARDWARE_ERROR, 1)
+                    bits = bus.port.read(s.id, 2, s.model.role("hardware_error").addr, 1)
                     self.counters["transactions"] += 1
                     s.hw_bits = bits if bits is not None else (s.hw_bits or -1)
             else:
@@ -455,9 +456,7 @@ class DynamixelJoints:
 
     def _judge(self, s: _Servo, names: list[str]) -> None:
         """Hardware errors and low input voltage, per the board's policy (stop | log)."""
-        if s.voltage_v is not None and s.voltage_v < self.min_voltage_v and "input voltage" not in names:
-            names = names + [f"input voltage {s.voltage_v:.1f} V below {self.min_voltage_v:g} V"]
-        errors = tuple(names)
+        errors = tuple(judge(names, s.voltage_v, self.min_voltage_v))
         if errors == s.errors:
             return
         s.errors = errors

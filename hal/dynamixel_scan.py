@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from polypod.boards.servos import AX_BAUD_CODES, XL_BAUD_CODES, product
+from polypod.boards.servos import MODELS, product
 from polypod.hal.dynamixel_port import RETURN_DELAY_MAX_MS
 from polypod.hal.interfaces import HalConfigError
 
@@ -142,10 +142,11 @@ def _patient(port, dxl_id: int, protocol: int, model: int | None, tries: int = 6
 
 
 def combos(bauds: list[int] | None = None, protocols=(1, 2)) -> list[tuple[int, int]]:
-    """(baud, protocol) pairs where a supported servo can be: Protocol 1.0 at the
-    AX-12A's rates and the XL430's (an XL430 can be switched to 1.0), 2.0 at the
-    XL430's. Factory rates first, so a new servo shows up early."""
-    rates = {1: set(AX_BAUD_CODES) | set(XL_BAUD_CODES), 2: set(XL_BAUD_CODES)}
+    """(baud, protocol) pairs where a supported servo can be: Protocol 1.0 at every
+    model's rates (a 2.0 servo can be switched to 1.0), 2.0 at the 2.0 models'.
+    Factory rates first, so a new servo shows up early."""
+    rates = {1: {b for m in MODELS.values() for b in m.baud_codes},
+             2: {b for m in MODELS.values() if m.protocol == 2 for b in m.baud_codes}}
     first = {1_000_000: 0, 57_600: 1}
     out = [(b, p) for p in protocols for b in rates[p] if bauds is None or b in bauds]
     return sorted(out, key=lambda bp: (first.get(bp[0], 2), -bp[0], bp[1]))

@@ -1,24 +1,24 @@
 """What the Dynamixel registers mean: angles <-> ticks, and the one health decoder.
 
-The addresses themselves are the servo catalogue's (`polypod.boards.servos`). Here:
-the status error bits, the spans read for health, joint angle <-> goal ticks, and
-`decode_status` / `error_names`, which the backend, `calibrate check` and `doctor`
-all use to read position, voltage, temperature and errors out of a reply.
+The addresses themselves are the servo catalogue's (`polypod.boards.servos`), asked
+by role. Here: the status error bits of each protocol, the spans read for health,
+joint angle <-> goal ticks, and `decode_status` / `error_names`, which the backend,
+`calibrate check` and `doctor` all use to read position, voltage, temperature and
+errors out of a reply.
 """
 from __future__ import annotations
 
 import math
 
-from polypod.boards.servos import (AX_PRESENT_POSITION, AX_PRESENT_TEMPERATURE, MODELS, XL_PRESENT_POSITION,
-                                   XL_PRESENT_TEMPERATURE, XL_PRESENT_VOLTAGE, ServoModel)
+from polypod.boards.servos import MODELS, ServoModel
 
 # status error bits, AX-12A (Protocol 1.0)
 AX_ERR_VOLTAGE, AX_ERR_ANGLE, AX_ERR_OVERHEAT, AX_ERR_RANGE = 0x01, 0x02, 0x04, 0x08
 AX_ERR_CHECKSUM, AX_ERR_OVERLOAD, AX_ERR_INSTRUCTION = 0x10, 0x20, 0x40
 AX_BAD_READ = AX_ERR_RANGE | AX_ERR_CHECKSUM | AX_ERR_INSTRUCTION     # the reply carries no usable data
 AX_BAD_WRITE = AX_BAD_READ | AX_ERR_ANGLE                              # the write was refused
-# XL430 (Protocol 2.0): status error byte, and the hardware error status register's bits
-XL_ALERT = 0x80          # status error bit 7: read XL_HARDWARE_ERROR
+# Protocol 2.0: status error byte, and the hardware error status register's bits
+XL_ALERT = 0x80          # status error bit 7: read the hardware error status
 XL_ERRNUM_MASK = 0x7F    # status error number (result fail, CRC, access, ...)
 XL_HW_VOLTAGE, XL_HW_OVERHEAT, XL_HW_ENCODER, XL_HW_SHOCK, XL_HW_OVERLOAD = 0x01, 0x04, 0x08, 0x10, 0x20
 
@@ -35,18 +35,25 @@ AX_STATUS_BIT_NAMES = ((AX_ERR_VOLTAGE, "input voltage"), (AX_ERR_ANGLE, "angle 
 AX_HW_BITS = AX_ERR_OVERLOAD | AX_ERR_OVERHEAT | AX_ERR_VOLTAGE
 XL_ERROR_NAMES = ((XL_HW_OVERLOAD, "overload"), (XL_HW_OVERHEAT, "overheat"), (XL_HW_VOLTAGE, "input voltage"),
                   (XL_HW_ENCODER, "encoder"), (XL_HW_SHOCK, "electrical shock"))
-AX_HEALTH_SIZE = AX_PRESENT_TEMPERATURE + 1 - AX_PRESENT_POSITION      # 36..43: position, speed, load, V, T
-XL_HEALTH_SIZE = XL_PRESENT_TEMPERATURE + 1 - XL_PRESENT_VOLTAGE       # 144..146: voltage, temperature
-XL_POS_HEALTH_SIZE = XL_PRESENT_TEMPERATURE + 1 - XL_PRESENT_POSITION  # 132..146 in one sync read
+
+
+def _span(first, last) -> tuple[int, int]:
+    return first.addr, last.addr + last.size - first.addr
 
 
 def health_span(m: ServoModel) -> tuple[int, int]:
-    """(address, size) of one read that brings position, voltage and temperature."""
-    return (AX_PRESENT_POSITION, AX_HEALTH_SIZE) if m.protocol == 1 else (XL_PRESENT_POSITION, XL_POS_HEALTH_SIZE)
+    """(address, size) of one read that brings position, voltage and temperature
+    (AX-12A: 36..43, X series: 132..146)."""
+    return _span(m.role("present"), m.role("temperature"))
+
+
+def voltage_span(m: ServoModel) -> tuple[int, int]:
+    """(address, size) of one read that brings voltage and temperature (X series: 144..146)."""
+    return _span(m.role("voltage"), m.role("temperature"))
 
 
 def signed32(value: int) -> int:
-    """XL430 present position is signed 32-bit; the SDK hands it back unsigned."""
+    """A Protocol 2.0 present position is signed 32-bit; the SDK hands it back unsigned."""
     return value - (1 << 32) if value >= 1 << 31 else value
 
 
@@ -57,22 +64,31 @@ def decode_status(m: ServoModel, addr: int, size: int, value: int) -> tuple[int 
         if addr <= at and at + n <= addr + size:
             return (value >> (8 * (at - addr))) & ((1 << (8 * n)) - 1)
         return None
-    ticks = field(m.present_addr, m.position_size)
-    if ticks is not None and m.position_size == 4:
+    present, voltage, temperature = m.role("present"), m.role("voltage"), m.role("temperature")
+    ticks = field(present.addr, present.size)
+    if ticks is not None and present.signed:
         ticks = signed32(ticks)
-    volt = field(m.voltage_addr, m.voltage_size)
-    temp = field(m.temperature_addr, 1)
+    volt = field(voltage.addr, voltage.size)
+    temp = field(temperature.addr, temperature.size)
     return ticks, None if volt is None else volt / 10.0, None if temp is None else float(temp)
 
 
 def error_names(protocol: int, status_error: int, hardware_error: int = 0) -> list[str]:
     """What a servo reports wrong. AX-12A: from the status error byte of any reply.
-    XL430: from its hardware error status register (`hardware_error`, read when a
+    Protocol 2.0: from its hardware error status register (`hardware_error`, read when a
     status has XL_ALERT set; -1 when the alert's cause could not be read)."""
     if protocol == 1:
         return [n for bit, n in AX_ERROR_NAMES if status_error & bit]
     names = [n for bit, n in XL_ERROR_NAMES if hardware_error > 0 and hardware_error & bit]
     return names or (["hardware alert"] if hardware_error else [])
+
+
+def judge(errors: list[str], voltage_v: float | None, min_voltage_v: float) -> list[str]:
+    """What is wrong with a servo: its reported errors, and an input voltage below the
+    board's minimum (the loop, `calibrate check` and `doctor` judge alike)."""
+    if voltage_v is not None and voltage_v < min_voltage_v and "input voltage" not in errors:
+        errors = errors + [f"input voltage {voltage_v:.1f} V below {min_voltage_v:g} V"]
+    return errors
 
 
 def refusal_text(protocol: int, status_error: int) -> str:

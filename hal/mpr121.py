@@ -70,6 +70,14 @@ class Mpr121Settings:
                 | (self.sample_interval_code & 0x7))
 
 
+def reset_and_identify(bus, address: int, io=None) -> int:
+    """Soft-reset one chip and read back its AFE configuration 2 register: an MPR121
+    reads AFE_CONFIG2_RESET (0x24) there after a reset. OSError when nothing answers."""
+    io = io or (lambda fn, *a: fn(*a))
+    io(bus.write_byte_data, address, REG_SOFT_RESET, SOFT_RESET_KEY)
+    return io(bus.read_byte_data, address, REG_AFE_CONFIG2)
+
+
 def bus_path(i2c_bus) -> str:
     return i2c_bus if isinstance(i2c_bus, str) else f"/dev/i2c-{i2c_bus}"
 
@@ -150,8 +158,7 @@ class Mpr121Contacts:
     def _configure_chip(self, chip: _Chip) -> None:
         bus, a, st = self.bus, chip.address, self.settings
         try:
-            self._io(bus.write_byte_data, a, REG_SOFT_RESET, SOFT_RESET_KEY)
-            ident = self._io(bus.read_byte_data, a, REG_AFE_CONFIG2)
+            ident = reset_and_identify(bus, a, self._io)
         except OSError:
             raise HalConfigError(f"{self._where(chip)} does not answer: check its wiring and ADDR pin, "
                                  "or the address in the board (i2cdetect -y shows what answers)") from None

@@ -68,9 +68,7 @@ class KinematicParams:
     # Friction. Only the ratio mu_belly / mu_toe changes the quasi-static balance.
     mu_toe: float = 0.5             # ASSUMPTION: printed toe on wooden blocks (PLA on wood 0.3-0.6)
     mu_belly: float = 0.3           # ASSUMPTION: PLA belly plate sliding on wood
-    # Servos: no-load speeds (ROBOTIS e-manual; docs/hardware.md, "Servo models")
-    ax12a_speed_dps: float = MODELS["ax12a"].speed_deg_s  # AX-12A: 59 rpm at 12 V
-    xl430_speed_dps: float = MODELS["xl430"].speed_deg_s  # XL430-W250 / 2XL430-W250: 57 rpm at 11.1 V
+    # Servos move at their model's no-load speed, the catalogue's (docs/hardware.md, "Servo models")
     cable_ratio: float = 1.0        # leg pitch per lift-servo angle (board: 1:1 cable drum)
     quantise_reads: bool = True     # present angles in whole servo units, as the bus reports them
     # Legs and body, vertically. IDENTIFIED: defaults from kinematic_identified.toml, fitted to
@@ -175,9 +173,8 @@ class KinematicSim(Hal):
         self._full_load_n = p.toe_full_load_fraction * weight_n
         self._slip_eps2_m2_s2 = p.slip_regularisation_m_s ** 2
 
-        speeds = {"ax12a": p.ax12a_speed_dps, "xl430": p.xl430_speed_dps, "2xl430": p.xl430_speed_dps}
         joints = board.joints
-        self._speed_rad_s = [math.radians(speeds[j.model]) for j in joints]
+        self._speed_rad_s = [math.radians(MODELS[j.model].speed_deg_s) for j in joints]
         self._min_rad = [j.min_rad for j in joints]
         self._max_rad = [j.max_rad for j in joints]
         self._resolution_rad = [math.radians(MODELS[j.model].resolution_deg) for j in joints]

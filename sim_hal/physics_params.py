@@ -34,11 +34,8 @@ class PhysicsParams:
     solver_iterations: int = 20
     # estimate: Newton converges in a few iterations here; the cap bounds the worst tick.
 
-    # ---- servos (position actuators: torque = clip(kp e, +-stall) - (stall / w0) qdot)
-    ax12a_stall_torque_nm: float = 1.5          # datasheet: AX-12A ~1.5 N m at 12 V
-    ax12a_no_load_speed_rad_s: float = math.radians(MODELS["ax12a"].speed_deg_s)  # datasheet: 59 rpm
-    xl430_stall_torque_nm: float = 1.4          # datasheet: (2)XL430-W250 ~1.4 N m at 11.1 V
-    xl430_no_load_speed_rad_s: float = math.radians(MODELS["xl430"].speed_deg_s)  # datasheet: 57 rpm
+    # ---- servos (position actuators: torque = clip(kp e, +-stall) - (stall / w0) qdot), each
+    # with its model's stall torque and no-load speed from the catalogue (e-manual; `servo` below)
     servo_saturation_error_rad: float = math.radians(5.0)
     # estimate: position error at which a servo's P term reaches stall torque (AX-12A
     # compliance slope ~ a few degrees; the XL430's default gains are in the same range).
@@ -123,13 +120,12 @@ class PhysicsParams:
     # design: every block is a box this tall (no holes); block tops must lie within
     # +-depth/2 of z = 0 (a bigger height grid is refused with a one-line error).
 
-    def servo(self, model: str) -> tuple[float, float]:
-        """(stall torque N m, no-load speed rad/s) of a servo model from the board."""
-        if model == "ax12a":
-            return self.ax12a_stall_torque_nm, self.ax12a_no_load_speed_rad_s
-        if model in ("xl430", "2xl430"):
-            return self.xl430_stall_torque_nm, self.xl430_no_load_speed_rad_s
-        raise ValueError(f"no servo data for model {model!r}; add it to sim_hal/physics_params.py")
+    @staticmethod
+    def servo(model: str) -> tuple[float, float]:
+        """(stall torque N m, no-load speed rad/s) of a servo model of the board: its
+        catalogue record's, at the supply the e-manual gives them for."""
+        m = MODELS[model]
+        return m.stall_torque_nm, math.radians(m.speed_deg_s)
 
 
 DEFAULT = PhysicsParams()

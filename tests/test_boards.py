@@ -51,7 +51,7 @@ def one_line_error(path_or_name, overrides=(), calibration=None):
     (["joints.leg_yaw_2.id=21"], "joints.leg_yaw_2.id", "already body_yaw_2"),
     (["joints.leg_lift_1.max_deg=170"], "joints.leg_lift_1.max_deg", "-150..150"),
     (["joints.body_yaw_1.min_deg=-200"], "joints.body_yaw_1.min_deg", "-180..180"),
-    (["joints.body_yaw_1.model='mx64'"], "joints.body_yaw_1.model", "ax12a, xl430, 2xl430"),
+    (["joints.body_yaw_1.model='mx106'"], "joints.body_yaw_1.model", "ax12a, ax18a, xl430, 2xl430, xl330_m288"),
     (["joints.body_yaw_1.bus='b2'"], "joints.body_yaw_1.bus", "not a declared bus"),
     (["joints.body_yaw_1.orientation=2"], "joints.body_yaw_1.orientation", "+1 or -1"),
     (["joints.body_yaw_7.id=99"], "joints.body_yaw_7", "unknown joint"),

@@ -21,11 +21,11 @@ def test_transactions_of_the_12_legged_board_by_hand(board12):
     # 1.0 sync write: FF FF FE LEN 83 ADDR L (ID lo hi) x 12 CHK = 8 + 12 x 3
     assert (t["1.0 sync write, 12 AX-12A goals"].bytes_out, t["1.0 sync write, 12 AX-12A goals"].bytes_in) == (44, 0)
     # 2.0 sync write: FF FF FD 00 FE LEN LEN 83 A A L L (ID 4 bytes) x 12 CRC CRC = 14 + 12 x 5
-    assert t["2.0 sync write, 12 XL430 goals"].bytes_out == 74
-    assert t["2.0 sync write, 12 XL430 goals"].time_ms == pytest.approx(0.74)     # 740 bits at 1 Mbps
+    assert t["2.0 sync write, 12 2XL430-W250 goals"].bytes_out == 74
+    assert t["2.0 sync write, 12 2XL430-W250 goals"].time_ms == pytest.approx(0.74)     # 740 bits at 1 Mbps
     ax = t["1.0 read, one AX-12A position (round-robin)"]
     assert (ax.bytes_out, ax.bytes_in, ax.time_ms) == (8, 8, pytest.approx(0.16 + 1.0))  # + 1 ms latency
-    xl = t["2.0 sync read, 12 XL430 voltage and temperature"]
+    xl = t["2.0 sync read, 12 2XL430-W250 voltage and temperature"]
     # 14 + 12; 11 + 3 each; every 0.25 s: twice within the bus's 0.5 s error budget
     assert (xl.bytes_out, xl.bytes_in, xl.every_ticks) == (26, 12 * 14, 25)
     i2c = t["MPR121 a (0x5A) block read, 24 bytes"]
@@ -59,7 +59,7 @@ def test_a_tick_reads_within_its_reservation_and_the_slack(board12):
 
 def test_xl_position_sync_read_counts_when_asked(board12):
     t = by_what(board12, sync_read_xl=True)
-    assert (t["2.0 sync read, 12 XL430 positions"].bytes_out, t["2.0 sync read, 12 XL430 positions"].bytes_in) \
+    assert (t["2.0 sync read, 12 2XL430-W250 positions"].bytes_out, t["2.0 sync read, 12 2XL430-W250 positions"].bytes_in) \
         == (26, 12 * 15)
     assert worst_tick_ms(board12, sync_read_xl=True)["dxl"] == pytest.approx(
         0.44 + 0.74 + (26 + 12 * 26) / 100 + 1.0 + 0.22 + 1.0)
@@ -107,7 +107,7 @@ def test_the_backend_puts_on_the_wire_what_the_budget_counts(tmp_path):
                 j.write([0.0] * 24)
             emu.drain()
             t = by_what(board)
-            per_tick = t["1.0 sync write, 12 AX-12A goals"].bytes_out + t["2.0 sync write, 12 XL430 goals"].bytes_out
+            per_tick = t["1.0 sync write, 12 AX-12A goals"].bytes_out + t["2.0 sync write, 12 2XL430-W250 goals"].bytes_out
             # 96 AX reads and 4 XL health sync reads: every 0.25 s, half the 0.5 s error budget
             expected = 100 * per_tick + 96 * 8 + 4 * 26
             assert emu.bytes_received - n0 == expected == 12672

@@ -18,7 +18,7 @@ from polypod.cli import calibrate as calibrate_cmd
 from polypod.cli.calibrate import CalibrationError
 from polypod.boards.calibration import write_atomic
 
-AX_TPD, XL_TPD = 1023 / 300, 4095 / 360   # ticks per degree (e-manual), written here independently
+AX_TPD, XL_TPD = 1023 / 300, 4096 / 360   # ticks per degree (e-manual), written here independently
 
 
 def cli(argv: list[str]) -> int:

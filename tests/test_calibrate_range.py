@@ -14,7 +14,7 @@ from polypod.cli import calibrate as calibrate_cmd
 from polypod.cli import main
 from polypod.emulators.robot import VirtualRobot
 
-TPD = {"ax12a": 1023 / 300, "2xl430": 4095 / 360}     # ticks per degree (e-manual), written here independently
+TPD = {"ax12a": 1023 / 300, "2xl430": 4096 / 360}     # ticks per degree (e-manual), written here independently
 CENTRE = {"ax12a": 512, "2xl430": 2048}
 # calibrate zero's results on this robot: body_yaw_1's horn sits 2 deg off, leg_yaw_2 is mounted
 # the other way round (orientation -1 in the board)

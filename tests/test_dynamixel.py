@@ -3,7 +3,7 @@ against the emulator (which shares no packet code with the driver).
 
 Expected tick values are worked out by hand from the e-manual's scales:
 AX-12A 1023 ticks over 300 deg (3.41 a degree), centre 512; XL430 4095 ticks over
-360 deg (11.375 a degree), centre 2048; ticks = centre + orientation x (angle + offset).
+360 deg (4096 pulses a turn: 11.378 a degree), centre 2048; ticks = centre + orientation x (angle + offset).
 """
 import errno
 import math
@@ -102,7 +102,7 @@ def joint(model, orientation=1, offset_deg=0.0, lo=-45.0, hi=45.0):
     ("ax12a", -1, -3.0, 20.0, 454, False),      # 512 - 17 x 3.41 = 454.03
     ("ax12a", 1, 0.0, 60.0, 665, True),         # clamped to 45: 665.45
     ("xl430", 1, 0.0, 0.0, 2048, False),
-    ("xl430", -1, 1.0, 10.0, 1923, False),      # 2048 - 11 x 11.375 = 1922.875
+    ("xl430", -1, 1.0, 10.0, 1923, False),      # 2048 - 11 x 11.378 = 1922.84
     ("2xl430", 1, 0.0, -30.0, 1707, False),     # 2048 - 341.25 = 1706.75
     ("2xl430", 1, 0.0, -90.0, 1536, True),      # clamped to -45: 2048 - 511.875
 ])
@@ -114,14 +114,29 @@ def test_joint_angles_to_ticks_by_hand(model, orientation, offset_deg, angle_deg
 def test_ticks_back_to_joint_angles():
     j = joint("ax12a", -1, -3.0)
     assert math.degrees(ticks_to_joint(j, 454)) == pytest.approx(58 / 3.41 + 3.0, abs=1e-9)   # 20.01 deg
-    assert math.degrees(ticks_to_joint(joint("xl430"), 2048 + 1024)) == pytest.approx(90.0 * 4096 / 4095, abs=1e-9)
+    assert math.degrees(ticks_to_joint(joint("xl430"), 2048 + 1024)) == pytest.approx(90.0, abs=1e-9)
 
 
 def test_model_table():
     assert (MODELS["ax12a"].number, MODELS["xl430"].number, MODELS["2xl430"].number) == (12, 1060, 1090)
     assert (MODELS["ax12a"].protocol, MODELS["2xl430"].protocol) == (1, 2)
-    assert (MODELS["ax12a"].goal_addr, MODELS["xl430"].goal_addr) == (30, 116)
+    assert (MODELS["ax12a"].role("goal").addr, MODELS["xl430"].role("goal").addr) == (30, 116)
     assert (MODELS["ax12a"].centre_ticks, MODELS["xl430"].centre_ticks) == (512, 2048)
+    # the e-manuals' model numbers, written here by hand
+    numbers = {"ax18a": 18, "xl330_m288": 1200, "xl330_m077": 1190, "xm430_w350": 1020, "xc430_w240": 1080,
+               "mx28": 30, "mx64": 311}
+    assert {k: MODELS[k].number for k in numbers} == numbers
+    # roles by family: 1.0 limits are the angle limits, 2.0 the position limits; load or current
+    assert (MODELS["ax18a"].role("min_limit").addr, MODELS["mx28"].role("min_limit").addr) == (6, 52)
+    assert MODELS["ax12a"].role("hardware_error") is None and MODELS["xl330_m288"].role("hardware_error").addr == 70
+    assert MODELS["xl330_m288"].role("present_load").name == "present_current"
+    assert MODELS["xc430_w240"].role("present_load").name == "present_load"
+    assert MODELS["xm430_w350"].role("bus_watchdog").addr == 98
+    # corrections from the e-manuals: 4096 pulses a turn; the AX-12A's temperature and punch ranges
+    assert MODELS["xl430"].ticks_per_deg == 4096 / 360
+    assert (MODELS["ax12a"].item("temperature_limit").hi, MODELS["ax12a"].item("punch").lo) == (100, 32)
+    assert (MODELS["xl430"].item("drive_mode").hi, MODELS["2xl430"].item("drive_mode").hi) == (13, 5)
+    assert "backup_ready" in MODELS["xl330_m288"].items and "backup_ready" not in MODELS["mx64"].items
 
 
 # ------------------------------------------------------------------ opening the port
@@ -302,7 +317,7 @@ def test_configure_writes_the_board_settings(configured, emu):
     assert yaw1._get(20, 4) == 0
     assert (yaw1._get(52, 4), yaw1._get(48, 4)) == (1377, 2742)              # 2048 - 671.125, + 693.875
     assert (yaw1._get(108, 4), yaw1._get(112, 4)) == (0, 0)
-    pitch = emu.servo(32)                         # +-55 deg: 2048 -+ 625.625
+    pitch = emu.servo(32)                         # +-55 deg: 2048 -+ 625.78
     assert (pitch._get(52, 4), pitch._get(48, 4)) == (1422, 2674)
 
 
@@ -342,7 +357,7 @@ def test_activate_holds_the_present_pose_then_turns_torque_on(configured, board,
     pose = j.read()                               # the whole pose, at once, for the start-up ramp
     assert all(p is not None for p in pose)
     assert math.degrees(pose[board.joint_names.index("leg_yaw_1")]) == pytest.approx(102 / 3.41, abs=1e-6)
-    assert math.degrees(pose[board.joint_names.index("body_yaw_2")]) == pytest.approx(114 / 11.375, abs=1e-6)
+    assert math.degrees(pose[board.joint_names.index("body_yaw_2")]) == pytest.approx(114 * 360 / 4096, abs=1e-6)
     assert j.read().count(None) == 24             # then: the XL health sync read (no positions) ...
     assert j.read().count(None) == 23             # ... and one AX a tick
 
@@ -369,7 +384,7 @@ def test_one_sync_write_per_protocol_with_goals_by_hand(live, emu, board):
     assert emu.servo(13).goal_ticks == 546        # AX: 512 + 34.1
     assert emu.servo(23).goal_ticks == 536        # leg_yaw_2, offset -3: 512 + 7 x 3.41 = 535.87
     assert emu.servo(14).goal_ticks == 478        # orientation -1: 512 - 34.1
-    assert emu.servo(21).goal_ticks == 2162       # XL: 2048 + 113.75
+    assert emu.servo(21).goal_ticks == 2162       # XL: 2048 + 113.78
     assert emu.servo(11).goal_ticks == 2173       # offset +1: 2048 + 125.125
     assert j.counters["clamps"] == 0
 

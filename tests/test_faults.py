@@ -154,7 +154,7 @@ def test_sigint_during_the_ramp_in_ramps_back_from_where_the_joints_are(tmp_path
     state, out, summary = stop_at(tmp_path, cli_env, "sync_write", 2 * (1 + 5))
     assert state["code"] == 0 and summary["stop_reason"] == "SIGINT" and summary["cycles"] == 0
     assert summary["final_goal_deg"] == [0.0] * 24
-    ticks_per_deg = {"ax12a": 1023 / 300, "xl430": 4095 / 360, "2xl430": 4095 / 360}
+    ticks_per_deg = {"ax12a": 1023 / 300, "xl430": 4096 / 360, "2xl430": 4096 / 360}
     for s in state["servos"]:
         g = s["goals"]
         # goal = present at activation, then ramp-in frames, then the frames of the stop ramp

@@ -26,7 +26,7 @@ CALIBRATION = "[offsets_deg]\nbody_yaw_2 = 2.5\nleg_yaw_4 = -4.0\n[thresholds_co
 # budget counts it per reply, and 5 ms still lets 50 Hz through (polypod budget).
 LATENCY_MS = 5.0
 RAMP_STEPS = 10            # ceil(0.2 s x 50 Hz), in and out
-TICKS_PER_DEG = {"ax12a": 1023 / 300, "xl430": 4095 / 360, "2xl430": 4095 / 360}
+TICKS_PER_DEG = {"ax12a": 1023 / 300, "xl430": 4096 / 360, "2xl430": 4096 / 360}
 CENTRE = {"ax12a": 512, "xl430": 2048, "2xl430": 2048}
 
 
@@ -100,7 +100,7 @@ def test_polypod_run_hardware_walks_the_gait_on_the_emulator(robot, tmp_path, ca
     # the servos end at the neutral pose, torque off
     emu.drain()
     assert not any(s.torque_on for s in emu.servos)
-    assert emu.servo(21).goal_ticks == round(2048 + 2.5 * 4095 / 360)      # body_yaw_2 neutral, offset 2.5 deg
+    assert emu.servo(21).goal_ticks == round(2048 + 2.5 * 4096 / 360)      # body_yaw_2 neutral, offset 2.5 deg
     assert emu.transactions["write"] >= 24 and emu.transactions["sync_write"] >= 2 * len(ks)
     lines = [json.loads(line) for line in tele.read_text().splitlines()]
     cycles = [r for r in lines if r["type"] == "cycle"]

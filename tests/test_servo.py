@@ -208,13 +208,13 @@ def dump_rows(text):
 
 
 def test_dump_names_every_item_with_its_raw_value_and_units(bus, capsys):
-    from polypod.boards.servos import AX_ITEMS, XL_ITEMS
+    from polypod.boards.servos import MODELS
     ax, xl = bus.servo(13), bus.servo(11)
     ax.table[38:40] = (1024 + 100).to_bytes(2, "little")      # present speed 100, bit 10: clockwise
     ax.table[6:8] = (359).to_bytes(2, "little")
     assert servo(bus, "dump", "--id", "13") == 0
     rows = dump_rows(capsys.readouterr().out)
-    assert list(rows) == list(AX_ITEMS)                        # every item, in address order
+    assert list(rows) == list(MODELS["ax12a"].items)                        # every item, in address order
     assert rows["present_voltage"] == (42, "RAM", "R", 120, "12 V")
     assert rows["return_delay_time"] == (5, "EEPROM", "RW", 250, "500 us")
     assert rows["baud_rate"] == (4, "EEPROM", "RW", 1, "1000000 bps")
@@ -228,7 +228,7 @@ def test_dump_names_every_item_with_its_raw_value_and_units(bus, capsys):
     assert servo(bus, "dump", "--id", "11") == 0
     assert bus.count("read") - reads == 2                      # EEPROM by one read, RAM by another
     rows = dump_rows(capsys.readouterr().out)
-    assert list(rows) == list(XL_ITEMS)
+    assert list(rows) == list(MODELS["2xl430"].items)
     assert rows["homing_offset"] == (20, "EEPROM", "RW", 2**32 - 100, "-8.8 deg")           # -100 x 0.088
     assert rows["present_load"] == (126, "RAM", "R", 2**16 - 50, "-5 %")
     assert rows["operating_mode"][3:] == (3, "position") and rows["goal_position"][4] == "+0.0 deg from the centre"

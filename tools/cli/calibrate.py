@@ -22,10 +22,10 @@ from dataclasses import replace
 from datetime import datetime
 
 from polypod.boards import MAX_OFFSET_DEG, write_calibration
-from polypod.boards.servos import AX_BAUD_CODES, XL_BAUD_CODES
+from polypod.boards.servos import SERVO_BAUDS
 from polypod.cli.common import add_board_options, argparse_hidden, load, number
 from polypod.hal.dynamixel_scan import (KNOWN_SERVO_WAIT_MS, Found, answer, combos, duplicate_text, duplicates,
-                                        find, patient, ping_known, pings_only_text, recheck, taken)
+                                        find, patient, pings_only_text, recheck, taken)
 
 MIN_SEPARATION_COUNTS = 20  # lifted minimum - standing maximum below this: refused
 # The threshold sits a quarter of the way from the standing reading to the lifted
@@ -224,7 +224,8 @@ def _scan_port(args, device: str, expected: list, several: bool) -> int:
 
 # ---------------------------------------------------------------- set-id
 def set_id_cmd(args) -> int:
-    from polypod.boards.servos import MODEL_BY_NUMBER, MODELS
+    from polypod.boards.servos import by_number
+    from polypod.hal.dynamixel_servo import Servo
     a, b = args.from_id, args.to_id
     if b > 252:
         raise CalibrationError(f"--to {b}: use an ID from 0 to 252 (253 must never be an AX-12A's, 254 is broadcast)")
@@ -255,14 +256,13 @@ def set_id_cmd(args) -> int:
                   + ": two servos must never share an ID; pick another --to, or renumber that servo first")
             return 1
         s = src[0]
-        name = MODEL_BY_NUMBER.get(s.model_number)
-        if name is None:
+        model = by_number(s.model_number)
+        if model is None:
             print(f"ID {a} is a {s.model}, which polypod does not know: renumber it with Dynamixel Wizard")
             return 1
         if not Prompt(args.yes).confirm(f"Renumber the {s.where()}: ID {a} -> {b}?"):
             print("nothing changed")
             return 1
-        m = MODELS[name]
         patient(port, s.baud)
         if taken(port, b, s.protocol):      # where they would clash: once more, patiently
             print(f"ID {b} answers at {s.baud} bps, protocol {s.protocol}.0: it is taken; pick another --to")
@@ -270,12 +270,7 @@ def set_id_cmd(args) -> int:
         if answer(port, a, s.protocol, attempts=3)[1]:
             print(duplicate_text(a) + "; connect one servo at a time: nothing changed")
             return 1
-        # torque off first: a 2.0 servo refuses EEPROM writes (the ID) while torque is on
-        port.write(a, s.protocol, m.torque_enable_addr, 1, 0)
-        # the reply comes from the new ID, which the SDK does not accept: check by pinging
-        port.write(a, s.protocol, m.id_addr, 1, b)
-        now = ping_known(port, b, s.protocol)
-        if now != s.model_number or ping_known(port, a, s.protocol) is not None:
+        if not Servo(port, a, model, protocol=s.protocol).set_id(b):
             print(f"the ID change of the {s.where()} is not confirmed: run polypod calibrate scan and try again")
             return 1
     finally:
@@ -288,6 +283,7 @@ def set_id_cmd(args) -> int:
 def setup_cmd(args) -> int:
     from polypod.boards.servos import MODELS
     from polypod.hal.dynamixel import configure_servo
+    from polypod.hal.dynamixel_servo import Servo
     board = load(args)
     for bus in board.buses:
         joints = [j for j in board.joints if j.bus == bus.name]
@@ -371,11 +367,9 @@ def setup_cmd(args) -> int:
                     # baud last: the servo answers at the new rate from its next packet on. The
                     # two axes of a 2XL430 share it, so the second axis may already be gone.
                     for j in group:
-                        m = MODELS[j.model]
-                        port.write(j.id, m.protocol, m.baud_addr, 1, m.baud_codes[bus.baud])
+                        Servo.of(port, j).set_baud(bus.baud)
             patient(port, bus.baud)
-            silent = [j for j in joints
-                      if ping_known(port, j.id, MODELS[j.model].protocol) != MODELS[j.model].number]
+            silent = [j for j in joints if not Servo.of(port, j).answers_as_board_says()]
             if silent:
                 print(f"bus {bus.name}: " + ", ".join(f"{j.name} (ID {j.id})" for j in silent)
                       + f" do not answer at {bus.baud} bps after setup: run polypod calibrate setup again")
@@ -389,25 +383,14 @@ def setup_cmd(args) -> int:
 
 # ---------------------------------------------------------------- zero
 def zero_cmd(args) -> int:
-    from polypod.boards.servos import MODELS
     from polypod.boards import check_writable
-    from polypod.hal.dynamixel_table import decode_status, ticks_to_joint
+    from polypod.hal.dynamixel_servo import Servo
     board = load(args)
     check_writable(board)            # before the robot is posed: the result could not be written
     ports = _open_board_ports(board)
     try:
-        missing = [j for j in board.joints
-                   if ping_known(ports[j.bus], j.id, MODELS[j.model].protocol) != MODELS[j.model].number]
-        if missing:
-            print("no answer from " + ", ".join(f"{j.name} (ID {j.id})" for j in missing)
-                  + ": nothing written; polypod doctor shows why")
+        if not _torque_off_all(board, ports):
             return 1
-        for j in board.joints:
-            m = MODELS[j.model]
-            if not ports[j.bus].write(j.id, m.protocol, m.torque_enable_addr, 1, 0, retries=2):
-                print(f"{j.name} (ID {j.id}) did not take torque off: nothing written; run polypod calibrate "
-                      "setup (status return level), or check it for a hardware error")
-                return 1
         if not Prompt(args.yes).wait(
                 "Torque is off. Set the robot in its neutral pose: body straight and level, every shoulder "
                 "square to the body, both legs of each module down."):
@@ -415,14 +398,11 @@ def zero_cmd(args) -> int:
             return 1
         offsets, bad = {}, []
         for j in board.joints:
-            m = MODELS[j.model]
-            v = ports[j.bus].read(j.id, m.protocol, m.present_addr, m.position_size, retries=2)
-            if v is None:
+            # offset = the joint angle the servo reads at neutral with no offset applied
+            off = Servo.of(ports[j.bus], j).joint_deg(offset=False)
+            if off is None:
                 print(f"{j.name} (ID {j.id}) did not report its position: nothing written; check its cable")
                 return 1
-            ticks = decode_status(m, m.present_addr, m.position_size, v)[0]
-            # offset = the joint angle the servo reads at neutral with no offset applied
-            off = math.degrees(ticks_to_joint(replace(j, offset_rad=0.0), ticks))
             offsets[j.name] = round(off, 3)
             if abs(off) > MAX_OFFSET_DEG:
                 bad.append(f"{j.name} (ID {j.id}) is {off:+.1f} deg from its centre at neutral (at most "
@@ -532,16 +512,14 @@ GAIT_REACH = {"body_yaw": ("gait", "body_amplitude"), "body_pitch": ("controller
 
 def _torque_off_all(board, ports) -> bool:
     """Every board servo answers and has torque off (else the reason is printed)."""
-    from polypod.boards.servos import MODELS
-    missing = [j for j in board.joints
-               if ping_known(ports[j.bus], j.id, MODELS[j.model].protocol) != MODELS[j.model].number]
+    from polypod.hal.dynamixel_servo import Servo
+    missing = [j for j in board.joints if not Servo.of(ports[j.bus], j).answers_as_board_says()]
     if missing:
         print("no answer from " + ", ".join(f"{j.name} (ID {j.id})" for j in missing)
               + ": nothing written; polypod doctor shows why")
         return False
     for j in board.joints:
-        m = MODELS[j.model]
-        if not ports[j.bus].write(j.id, m.protocol, m.torque_enable_addr, 1, 0, retries=2):
+        if not Servo.of(ports[j.bus], j).torque(False):
             print(f"{j.name} (ID {j.id}) did not take torque off: nothing written; run polypod calibrate "
                   "setup (status return level), or check it for a hardware error")
             return False
@@ -552,19 +530,17 @@ def _watch(ports, joints, seen: dict, stop, failed: list) -> None:
     """Read the joints' present angles (degrees about neutral, the board's offsets applied)
     until `stop` is set, widening seen[name] = [lowest, highest]. A lost reply is skipped;
     a port that fails goes into `failed`."""
-    from polypod.boards.servos import MODELS
-    from polypod.hal.dynamixel_table import decode_status, ticks_to_joint
+    from polypod.hal.dynamixel_servo import Servo
     from polypod.hal.interfaces import HalError
+    servos = [Servo.of(ports[j.bus], j) for j in joints]
     while not stop.is_set():
-        for j in joints:
-            m = MODELS[j.model]
+        for j, servo in zip(joints, servos):
             try:
-                v = ports[j.bus].read(j.id, m.protocol, m.present_addr, m.position_size)
+                deg = servo.joint_deg(retries=0)
             except HalError as e:
                 failed.append(str(e))
                 return
-            if v is not None:
-                deg = math.degrees(ticks_to_joint(j, decode_status(m, m.present_addr, m.position_size, v)[0]))
+            if deg is not None:
                 span = seen.setdefault(j.name, [deg, deg])
                 span[0], span[1] = min(span[0], deg), max(span[1], deg)
 
@@ -679,8 +655,8 @@ def range_cmd(args) -> int:
 def frame(board, ports: dict, contacts, closed: dict | None = None) -> tuple[str, int]:
     """One view of the robot: (text, number of problems). Reads only; writes nothing.
     `closed`: {bus name: why it did not open}, said once for all its servos."""
-    from polypod.boards.servos import MODELS, XL_HARDWARE_ERROR
-    from polypod.hal.dynamixel_table import XL_ALERT, decode_status, error_names, health_span, ticks_to_joint
+    from polypod.hal.dynamixel_servo import Servo
+    from polypod.hal.dynamixel_table import ticks_to_joint
     from polypod.hal.interfaces import CONTACT
     lines = [f"{board.name}   {datetime.now().strftime('%H:%M:%S')}",
              f"{'joint':<14} {'ID':>3} {'deg':>7} {'volt':>5} {'temp':>5}  status"]
@@ -690,29 +666,21 @@ def frame(board, ports: dict, contacts, closed: dict | None = None) -> tuple[str
         lines.append(f"bus {name} not open, its {n} servos not read: {why}")
         problems += 1
     for j in board.joints:
-        m, port = MODELS[j.model], ports.get(j.bus)
+        port = ports.get(j.bus)
         if port is None:
             if j.bus not in (closed or {}):
                 lines.append(f"{j.name:<14} {j.id:>3} {'':>7} {'':>5} {'':>5}  bus not open")
                 problems += 1
             continue
-        addr, size = health_span(m)
-        value, err = port.read_status(j.id, m.protocol, addr, size, retries=2)  # a lost reply is no servo fault
-        if value is None:
+        health = Servo.of(port, j).health(retries=2)       # a lost reply is no servo fault
+        if health is None:
             lines.append(f"{j.name:<14} {j.id:>3} {'--':>7} {'--':>5} {'--':>5}  no reply")
             problems += 1
             continue
-        ticks, volt, temp = decode_status(m, addr, size, value)
-        hw = 0
-        if m.protocol == 2 and err & XL_ALERT:
-            bits = port.read(j.id, 2, XL_HARDWARE_ERROR, 1)
-            hw = bits if bits is not None else -1
-        errors = error_names(m.protocol, err, hw)
-        if volt < board.safety.min_voltage_v:
-            errors.append(f"below {board.safety.min_voltage_v:g} V")
+        errors = health.problems(board.safety.min_voltage_v)
         problems += bool(errors)
-        angle = math.degrees(ticks_to_joint(j, ticks))
-        lines.append(f"{j.name:<14} {j.id:>3} {angle:>+7.1f} {volt:>4.1f}V {temp:>4.0f}C  "
+        angle = math.degrees(ticks_to_joint(j, health.ticks))
+        lines.append(f"{j.name:<14} {j.id:>3} {angle:>+7.1f} {health.voltage_v:>4.1f}V {health.temperature_c:>4.0f}C  "
                      + (", ".join(errors) or "ok"))
     lines.append("")
     if isinstance(contacts, str):
@@ -775,7 +743,6 @@ def _guard(fn):
     return run
 
 
-SERVO_BAUDS = sorted(set(AX_BAUD_CODES) | set(XL_BAUD_CODES))     # the rates a servo can be set to
 TIMEOUT_MS = number(0, 10000, lo_open=True)
 
 

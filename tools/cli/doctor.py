@@ -104,8 +104,8 @@ def latency_findings(device: str, allowance_ms: float, sysfs_root: str) -> list[
 
 
 def servo_findings(board, bus, port, board_arg: str) -> list[Finding]:
-    from polypod.boards.servos import MODELS, XL_HARDWARE_ERROR, product
-    from polypod.hal.dynamixel_table import decode_status, error_names
+    from polypod.boards.servos import MODELS, product
+    from polypod.hal.dynamixel_servo import Servo
     joints = [j for j in board.joints if j.bus == bus.name]
     out, missing, twins = [], [], []
     patient(port)
@@ -125,20 +125,17 @@ def servo_findings(board, bus, port, board_arg: str) -> list[Finding]:
             out.append(fail(f"{j.name} (ID {j.id}) is a {product(model)}, the board says {product(m.number)}",
                             f"fit the right servo, or fix joints.{j.name}.model in the board"))
             continue
-        # input voltage, and the error bits (AX: status byte of the read; XL: hardware error status)
-        v_addr, v_size = m.voltage_addr, m.voltage_size
-        value, err = port.read_status(j.id, m.protocol, v_addr, v_size, retries=2)
-        if value is None:
+        # input voltage, and the error bits (1.0: status byte of the read; 2.0: hardware error status)
+        health = Servo.of(port, j).health(with_position=False)
+        if health is None:
             out.append(fail(f"{j.name} (ID {j.id}) answers a ping but not a read",
                             f"polypod calibrate setup --board {board_arg} (status return level)"))
             continue
-        volt = decode_status(m, v_addr, v_size, value)[1]
-        hw = (port.read(j.id, 2, XL_HARDWARE_ERROR, 1) or 0) if m.protocol == 2 else 0
-        errors = error_names(m.protocol, err, hw)
-        if errors:
-            out.append(fail(f"{j.name} (ID {j.id}): {', '.join(errors)}",
-                            "let it cool, check its load and supply, then power-cycle it (an XL430 clears its "
-                            "error only at a reboot)"))
+        volt = health.voltage_v
+        if health.errors:
+            out.append(fail(f"{j.name} (ID {j.id}): {', '.join(health.errors)}",
+                            "let it cool, check its load and supply, then power-cycle it (a Protocol 2.0 servo "
+                            "clears its error only at a reboot: polypod servo reboot)"))
         if volt < board.safety.min_voltage_v:
             out.append(fail(f"{j.name} (ID {j.id}): input {volt:.1f} V, below safety.min_voltage_v "
                             f"{board.safety.min_voltage_v:g} V", "charge the battery or check the supply and cables"))
@@ -194,8 +191,7 @@ def bus_findings(board, board_arg: str, sysfs_root: str) -> list[Finding]:
 # ---------------------------------------------------------------- I2C
 def i2c_findings(board) -> list[Finding]:
     from polypod.hal.interfaces import HalConfigError
-    from polypod.hal.mpr121 import (AFE_CONFIG2_RESET, REG_AFE_CONFIG2, REG_SOFT_RESET, SOFT_RESET_KEY, bus_path,
-                            open_bus)
+    from polypod.hal.mpr121 import AFE_CONFIG2_RESET, bus_path, open_bus, reset_and_identify
     path = bus_path(board.sensors.i2c_bus)
     n = len(board.sensors.chips)
     chips = f"the {n} MPR121 chip{'s' if n != 1 else ''} (answer, identity)"
@@ -218,8 +214,7 @@ def i2c_findings(board) -> list[Finding]:
             legs = [leg.name for leg in board.legs if leg.chip == chip.name]
             where = f"MPR121 {chip.name} at 0x{chip.address:02X} (legs {', '.join(legs) or 'none'})"
             try:
-                bus.write_byte_data(chip.address, REG_SOFT_RESET, SOFT_RESET_KEY)
-                ident = bus.read_byte_data(chip.address, REG_AFE_CONFIG2)
+                ident = reset_and_identify(bus, chip.address)
             except OSError:
                 out.append(fail(f"{where} does not answer",
                                 f"check its wiring (SDA, SCL, 3.3 V, GND) and ADDR pin (i2cdetect -y shows what "

@@ -21,18 +21,18 @@ The names, addresses, ranges and memory areas come from the servo catalogue
 (`polypod.boards.servos`); what the servo's table forbids is refused before anything
 is sent, in one line with the reason; with --board, so are angle limits and moves
 beyond the joint's limits in the board (unless --force). The table itself, item by
-item, is `servo_table.Servo`; here are the connection and the actions.
+item, and its maintenance verbs are the driver's `hal.dynamixel_servo.Servo`; here
+are the connection and the actions.
 """
 from __future__ import annotations
 
 import sys
 import time
 
-from polypod.boards.servos import XL_OPERATING_MODES
 from polypod.cli import calibrate
 from polypod.cli.calibrate import SERVO_BAUDS, Prompt, _id_type, _latency
 from polypod.cli.common import number
-from polypod.cli.servo_table import LIMIT_ITEMS, Servo, ServoError, baud_text, decode, unit_of
+from polypod.hal.dynamixel_servo import LIMIT_ITEMS, Servo, ServoError, baud_text, decode, unit_of
 
 DEFAULT_SPEED_DEG_S = 30.0
 DEFAULT_BAUD = 1_000_000
@@ -128,27 +128,28 @@ def open_bus(args, dxl_id: int):
 def identify(port, dxl_id: int, args, board=None, joint=None, pings_only_ok: bool = False) -> Servo:
     """The servo at `dxl_id`, by its model number. A 1.0 servo at status return level 0
     answers bare pings but not the model read: refused, with the way back, unless this
-    is the way back (`pings_only_ok`), taken as the AX-12A (or the board's model)."""
-    from polypod.boards.servos import CONTROL_TABLES, MODEL_BY_NUMBER, MODELS, product
+    is the way back (`pings_only_ok`), taken as the board's model (or the first 1.0 model)."""
+    from polypod.boards.servos import MODELS, by_number, known_products, product
     number, protocol = _ping(port, dxl_id, _protocols(args))
     if number is None and 1 in _protocols(args) and port.answers_ping(dxl_id, 1):
         if not pings_only_ok:
             raise ServoError(f"ID {dxl_id} on {port.device} answers Protocol 1.0 pings but no reads: its status "
                              f"return level is 0; polypod servo write status_return_level 2 --id {dxl_id} --yes "
                              "brings it back")
-        number, protocol = MODELS[joint.model if joint else "ax12a"].number, 1
+        fallback = MODELS[joint.model] if joint else next(m for m in MODELS.values() if m.protocol == 1)
+        number, protocol = fallback.number, 1
     if number is None:
         tried = f"protocol {args.protocol}.0" if args.protocol else "protocol 2.0 or 1.0"
         raise ServoError(f"no servo answers to ID {dxl_id} on {port.device} at {port.baud} bps ({tried}): "
                          f"polypod calibrate scan --port {port.device} lists what answers where")
-    name = MODEL_BY_NUMBER.get(number)
-    if name is None:
-        raise ServoError(f"ID {dxl_id} is a {product(number)}, which polypod does not know (AX-12A, XL430-W250, "
-                         "2XL430-W250): use Dynamixel Wizard")
+    model = by_number(number)
+    if model is None:
+        raise ServoError(f"ID {dxl_id} is a {product(number)}, which polypod does not know ({known_products()}): "
+                         "use Dynamixel Wizard")
     if joint is not None and MODELS[joint.model].number != number:
         raise ServoError(f"ID {dxl_id} is a {product(number)} but {board.path} says {joint.name} is a {joint.model}: "
                          f"fix joints.{joint.name}.model, or check --id")
-    return Servo(port, dxl_id, protocol, MODELS[name], CONTROL_TABLES[name], joint, str(board.path) if board else "")
+    return Servo(port, dxl_id, model, joint, str(board.path) if board else "", protocol)
 
 
 def connect(args) -> Servo:
@@ -180,32 +181,34 @@ def ping_cmd(servo: Servo, args) -> int:
 def info_cmd(servo: Servo, args) -> int:
     from polypod.hal.dynamixel_table import error_names
     m = servo.model
-    names = ["model_number", "firmware_version", "baud_rate", "return_delay_time", "torque_enable",
-             "present_position", "present_temperature", "temperature_limit", "min_voltage_limit", "max_voltage_limit",
-             "present_voltage" if m.protocol == 1 else "present_input_voltage"]
-    names += ["cw_angle_limit", "ccw_angle_limit"] if m.name == "ax12a" else \
-        ["min_position_limit", "max_position_limit", "operating_mode", "hardware_error_status"]
-    eeprom = servo.read_items([servo.item(n) for n in names if servo.item(n).eeprom])
-    ram = servo.read_items([servo.item(n) for n in names if not servo.item(n).eeprom])
-    status = servo.port.last_error or 0                  # the AX-12A's error bits ride on every reply
-    r = {**eeprom, **ram}.__getitem__
-    lo, hi = (r("cw_angle_limit"), r("ccw_angle_limit")) if m.name == "ax12a" else \
-        (r("min_position_limit"), r("max_position_limit"))
-    errors = error_names(m.protocol, status, r("hardware_error_status") if m.protocol == 2 else 0)
-    volt = r("present_voltage" if m.protocol == 1 else "present_input_voltage")
+    roles = ["model_number", "baud", "return_delay", "torque_enable", "present", "temperature", "voltage",
+             "min_limit", "max_limit"] + (["operating_mode", "hardware_error"] if m.protocol == 2 else [])
+    items = [m.role(k) for k in roles] + [m.item(n) for n in ("firmware_version", "temperature_limit",
+                                                             "min_voltage_limit", "max_voltage_limit")]
+    eeprom = servo.read_items([it for it in items if it.eeprom])
+    ram = servo.read_items([it for it in items if not it.eeprom])
+    status = servo.port.last_error or 0                  # a 1.0 servo's error bits ride on every reply
+    values = {**eeprom, **ram}
+    r = values.__getitem__
+
+    def role(k):
+        return values[m.role(k).name]
+    lo, hi = role("min_limit"), role("max_limit")
+    errors = error_names(m.protocol, status, role("hardware_error") if m.protocol == 2 else 0)
+    volt = role("voltage")
     rows = [("model", f"{m.product} (model {r('model_number')}), firmware {r('firmware_version')}"),
             ("id", f"{servo.id}"),
             ("baud", f"{baud_text(m, r('baud_rate'))} (register {r('baud_rate')}), protocol {servo.protocol}.0"),
             ("return delay", f"{2 * r('return_delay_time')} us"),
             ("angle limits", f"{lo}..{hi} ticks = {servo.deg(lo):+.1f}..{servo.deg(hi):+.1f} deg from the centre"
              + ("" if lo or hi else " (wheel mode)")),
-            ("position", f"{servo.angle(r('present_position'))}, torque {'on' if r('torque_enable') else 'off'}"),
+            ("position", f"{servo.angle(role('present'))}, torque {'on' if r('torque_enable') else 'off'}"),
             ("voltage", f"{volt / 10:.1f} V (limits {r('min_voltage_limit') / 10:.1f}.."
                         f"{r('max_voltage_limit') / 10:.1f} V)"),
             ("temperature", f"{r('present_temperature')} C (limit {r('temperature_limit')} C)"),
             ("health", ", ".join(errors) if errors else "no error")]
     if m.protocol == 2:
-        rows.insert(4, ("operating mode", XL_OPERATING_MODES.get(r("operating_mode"), str(r("operating_mode")))))
+        rows.insert(4, ("operating mode", m.operating_modes.get(r("operating_mode"), str(r("operating_mode")))))
     if servo.joint is not None:
         rows.append(("board", servo.joint_limits()))
     for k, v in rows:
@@ -272,16 +275,16 @@ def write_cmd(servo: Servo, args) -> int:
 
 
 def move_cmd(servo: Servo, args) -> int:
-    from polypod.boards.servos import SPEED_UNIT_DEG_S
+    from polypod.boards.servos import POSITION_MODE
     m = servo.model
     if abs(args.deg) > m.range_deg:
         raise ServoError(f"--deg {args.deg:g}: the {m.product} turns {m.range_deg:g} deg either way of its centre")
     if args.speed_deg_s > m.speed_deg_s:
         raise ServoError(f"--speed-deg-s {args.speed_deg_s:g}: use at most the {m.product}'s no-load "
                          f"{m.speed_deg_s:g} deg/s")
-    if m.protocol == 2 and servo.read("operating_mode") != 3:
-        raise ServoError(f"{servo.where()} is not in position mode (operating_mode 3): "
-                         f"polypod servo write operating_mode 3 --id {servo.id}, with torque off")
+    if m.protocol == 2 and servo.read("operating_mode") != POSITION_MODE:
+        raise ServoError(f"{servo.where()} is not in position mode (operating_mode {POSITION_MODE}): "
+                         f"polypod servo write operating_mode {POSITION_MODE} --id {servo.id}, with torque off")
     goal = round(m.centre_ticks + args.deg * m.ticks_per_deg)
     lo, hi = servo.angle_limits()
     if not lo <= goal <= hi:
@@ -292,11 +295,11 @@ def move_cmd(servo: Servo, args) -> int:
         if not jlo <= goal <= jhi:
             raise ServoError(f"--deg {args.deg:g} ({goal} ticks) is beyond {servo.joint_limits()}; --force moves "
                              "it anyway")
-    unit = SPEED_UNIT_DEG_S[m.name]
+    unit = m.speed_unit_deg_s
     speed = max(1, round(args.speed_deg_s / unit))          # 0 would mean no limit at all
-    servo.write("moving_speed" if m.name == "ax12a" else "profile_velocity", speed)
+    servo.write(m.role("speed_limit").name, speed)
     servo.write("torque_enable", 1)
-    start = servo.read("present_position")
+    start = servo.present_ticks()
     servo.write("goal_position", goal, args.force)
     if args.no_wait:
         print(f"{servo.where()}: moving to {servo.angle(goal)} at most {speed * unit:.1f} deg/s")
@@ -304,7 +307,7 @@ def move_cmd(servo: Servo, args) -> int:
     deadline = time.monotonic() + abs(goal - start) / m.ticks_per_deg / (speed * unit) + 2.0
     now = start
     while time.monotonic() < deadline:
-        now = servo.read("present_position")
+        now = servo.present_ticks()
         if abs(now - goal) <= 1:
             break
         time.sleep(0.02)
@@ -323,7 +326,7 @@ def reboot_cmd(servo: Servo, args) -> int:
     from polypod.hal.dynamixel_scan import ping_known
     if servo.protocol == 1:
         raise ServoError(f"{servo.where()}: Protocol 1.0 has no reboot instruction; power-cycle the servo")
-    if not servo.port.reboot(servo.id):
+    if not servo.reboot():
         raise ServoError(f"{servo.where()} did not acknowledge the reboot")
     time.sleep(0.5)                                          # the e-manual's boot time
     if ping_known(servo.port, servo.id, 2) is None:
@@ -347,7 +350,7 @@ def factory_reset_cmd(servo: Servo, args) -> int:
     from polypod.hal.dynamixel_scan import ping_known, taken
     m, port = servo.model, servo.port
     baud, code = port.baud, servo.read("baud_rate")
-    factory_baud = 1                                         # AX-12A: code 1 = 1 Mbps; XL430: code 1 = 57600
+    factory_baud = m.defaults["baud_rate"]                   # AX: code 1 = 1 Mbps; X series: code 1 = 57600
     factory_bps = next(b for b, c in m.baud_codes.items() if c == factory_baud)
     # where the reset puts it for good (--all) or for a moment (1.0 resets the ID too, ours
     # is then put back): ID 1 at the factory rate, which must be free. Overlapping
@@ -375,7 +378,7 @@ def factory_reset_cmd(servo: Servo, args) -> int:
         print("nothing changed")
         return 1
     option = 0xFF if args.all else 0x02
-    if not port.factory_reset(servo.id, servo.protocol, option):
+    if not servo.factory_reset(option):
         raise ServoError(f"{servo.where()} did not acknowledge the factory reset")
     time.sleep(0.5)
     if args.all or servo.protocol == 2:
@@ -384,11 +387,9 @@ def factory_reset_cmd(servo: Servo, args) -> int:
         return 0
     # Protocol 1.0 reset everything: put the ID and the baud back, the baud last
     port.set_baud(factory_bps)
-    ok = ping_known(port, 1, 1) is not None
-    if ok:   # the reply comes from the new ID, which the SDK does not take: confirmed by a ping
-        port.write(1, 1, m.id_addr, 1, servo.id)
-    ok = ok and ping_known(port, servo.id, 1) is not None
-    ok = ok and (code == factory_baud or port.write(servo.id, 1, m.baud_addr, 1, code))
+    reset = Servo(port, 1, m, protocol=1)
+    ok = ping_known(port, 1, 1) is not None and reset.set_id(servo.id)
+    ok = ok and (code == factory_baud or reset.write_code("baud_rate", code))
     port.set_baud(baud)
     if not ok or ping_known(port, servo.id, 1) is None:
         raise ServoError(f"the {m.product} was reset but its ID and baud could not be put back: it is at ID 1, "

@@ -1,4 +1,4 @@
-"""A Dynamixel bus of AX-12A, XL430-W250 and 2XL430-W250 servos behind a pseudo-terminal.
+"""A Dynamixel bus of AX (Protocol 1.0) and X / MX (2.0) servos behind a pseudo-terminal.
 
 The real dynamixel-sdk opens `emulator.path` (the pty slave) as it would a USB
 adapter; a thread serves the master side. Framing, checksum and CRC-16 below are
@@ -138,35 +138,74 @@ XL_BAUD = {0: 9_600, 1: 57_600, 2: 115_200, 3: 1_000_000, 4: 2_000_000, 5: 3_000
 
 
 class AX:
+    """The AX family's control table (AX-12A, AX-18A)."""
     MODEL, ID, BAUD, RETURN_DELAY, CW_LIMIT, CCW_LIMIT = 0, 3, 4, 5, 6, 8
     MIN_VOLTAGE, MAX_VOLTAGE, STATUS_RETURN, ALARM_LED, SHUTDOWN = 12, 13, 16, 17, 18
+    PROTOCOL_1 = True
     TORQUE_ENABLE, GOAL, SPEED, TORQUE_LIMIT, PRESENT, VOLTAGE, TEMPERATURE = 24, 30, 32, 34, 36, 42, 43
     REGISTERED, MOVING, SIZE = 44, 46, 50
     READ_ONLY = set(range(0, 3)) | set(range(36, 47))
     EEPROM_END = 24
-    TICKS_PER_DEG = 1023 / 300
-    SPEED_DEG_S = 354.0  # no-load at 12 V
     RESET = {0: 12, 2: 24, 3: 1, 4: 1, 5: 250, 6: 0, 8: 0xFF, 9: 3, 11: 70, 12: 60, 13: 140, 14: 0xFF, 15: 3,
              16: 2, 17: 0x24, 18: 0x24, 26: 1, 27: 1, 28: 32, 29: 32, 34: 0xFF, 35: 3, 42: 120, 43: 30, 48: 32}
 
 
 class XL:
+    """The Protocol 2.0 control table of the X series (XL430-W250's layout), which MX-28 and
+    MX-64 with 2.0 firmware share; per model, `ServoSpec` adds its size and factory values."""
     MODEL, ID, BAUD, RETURN_DELAY, DRIVE_MODE, OPERATING_MODE, PROTOCOL = 0, 7, 8, 9, 10, 11, 13
     HOMING, MAX_POS, MIN_POS, SHUTDOWN, TORQUE_ENABLE, STATUS_RETURN, HW_ERROR = 20, 48, 52, 63, 64, 68, 70
     REGISTERED = 69
     PROFILE_ACC, PROFILE_VEL, GOAL, MOVING, PRESENT, VOLTAGE, TEMPERATURE = 108, 112, 116, 122, 132, 144, 146
     MAX_VOLTAGE, MIN_VOLTAGE = 32, 34
-    SIZE = 147
-    READ_ONLY = set(range(0, 7)) | {69, 70} | set(range(120, 147))
+    PROTOCOL_1 = False
+    SIZE = 148           # up to Backup Ready (147); MX (2.0) ends at 146
+    READ_ONLY = set(range(0, 7)) | {69, 70} | set(range(120, 148))
     EEPROM_END = 64
-    TICKS_PER_DEG = 4095 / 360
-    SPEED_DEG_S = 342.0  # no-load at 11.1 V
     RESET = {0: 0x24, 1: 0x04, 6: 46, 7: 1, 8: 1, 9: 250, 11: 3, 12: 255, 13: 2, 24: 10, 31: 72, 32: 140,
              34: 60, 36: 0x75, 37: 0x03, 44: 0x09, 45: 0x01, 48: 0xFF, 49: 0x0F, 63: 0x34, 68: 2, 76: 0xE8,
              77: 0x03, 78: 100, 80: 0xA0, 81: 0x0F, 84: 0x80, 85: 0x02, 144: 120, 146: 30}
 
 
-MODEL_NUMBER = {"ax12a": 12, "xl430": 1060, "2xl430": 1090}
+class ServoSpec:
+    """What one model is, from its e-manual page: its table family, model number, size of
+    its table, position resolution, no-load speed, supply and its own factory values."""
+
+    def __init__(self, family, number: int, ticks_per_deg: float, speed_deg_s: float, volts: float,
+                 size: int | None = None, reset: dict | None = None):
+        self.family, self.number, self.ticks_per_deg, self.speed_deg_s = family, number, ticks_per_deg, speed_deg_s
+        self.size = size or family.SIZE
+        self.reset = {**family.RESET, **(reset or {})}
+        self.reset[0], self.reset[1] = number & 0xFF, number >> 8
+        # the supply it runs from, in the present voltage register (0.1 V)
+        voltage = family.VOLTAGE
+        self.reset[voltage] = round(volts * 10)
+
+
+def _le16(addr: int, value: int) -> dict:
+    return {addr: value & 0xFF, addr + 1: value >> 8}
+
+
+_AX_TPD, _X_TPD = 1023 / 300, 4096 / 360      # AX: 0..1023 over 300 deg; X: 4096 pulses a revolution
+# model name (as boards spell it) -> spec; no-load speeds at the supply given
+SPECS = {
+    "ax12a": ServoSpec(AX, 12, _AX_TPD, 354.0, 12.0),                                   # 59 rpm at 12 V
+    "ax18a": ServoSpec(AX, 18, _AX_TPD, 582.0, 12.0),                                   # 97 rpm at 12 V
+    "xl430": ServoSpec(XL, 1060, _X_TPD, 342.0, 12.0),                                  # 57 rpm at 11.1 V
+    "2xl430": ServoSpec(XL, 1090, _X_TPD, 342.0, 12.0),
+    "xl330_m288": ServoSpec(XL, 1200, _X_TPD, 618.0, 5.0,                               # 103 rpm at 5 V
+                            reset={31: 70, **_le16(32, 70), **_le16(34, 35), **_le16(38, 1750), **_le16(44, 445)}),
+    "xl330_m077": ServoSpec(XL, 1190, _X_TPD, 2298.0, 5.0,                              # 383 rpm at 5 V
+                            reset={31: 70, **_le16(32, 70), **_le16(34, 35), **_le16(38, 1750), **_le16(44, 1620)}),
+    "xm430_w350": ServoSpec(XL, 1020, _X_TPD, 276.0, 12.0,                              # 46 rpm at 12 V
+                            reset={31: 80, **_le16(32, 160), **_le16(34, 95), **_le16(38, 1193), **_le16(44, 200)}),
+    "xc430_w240": ServoSpec(XL, 1080, _X_TPD, 420.0, 12.0,                              # 70 rpm at 12 V
+                            reset={31: 80, **_le16(32, 140), **_le16(34, 65), **_le16(44, 306)}),
+    "mx28": ServoSpec(XL, 30, _X_TPD, 330.0, 12.0, size=147,                            # 55 rpm at 12 V
+                      reset={31: 80, **_le16(32, 160), **_le16(34, 95), **_le16(44, 230)}),
+    "mx64": ServoSpec(XL, 311, _X_TPD, 378.0, 12.0, size=147,                           # 63 rpm at 12 V
+                      reset={31: 80, **_le16(32, 160), **_le16(34, 95), **_le16(38, 1941), **_le16(44, 285)}),
+}
 
 
 class _Case:
@@ -181,15 +220,16 @@ class Servo:
     """One servo (one axis of a 2XL430). Tests read and poke `.table` directly."""
 
     def __init__(self, model: str, dxl_id: int, baud: int, case: _Case | None = None):
-        if model not in MODEL_NUMBER:
-            raise ValueError(f"unknown model {model!r}")
+        if model not in SPECS:
+            raise ValueError(f"unknown model {model!r}; emulated: {', '.join(SPECS)}")
         self.model = model
-        self.t = AX if model == "ax12a" else XL
-        self.model_number = MODEL_NUMBER[model]
-        self.table = bytearray(self.t.SIZE)
-        for addr, v in self.t.RESET.items():
+        self.spec = SPECS[model]
+        self.t = self.spec.family
+        self.ax = self.t.PROTOCOL_1           # the AX family: Protocol 1.0 only, its own table
+        self.model_number = self.spec.number
+        self.table = bytearray(self.spec.size)
+        for addr, v in self.spec.reset.items():
             self.table[addr] = v
-        self.table[0], self.table[1] = self.model_number & 0xFF, self.model_number >> 8
         self.table[self.t.ID] = dxl_id
         self._case = case or _Case(baud)
         self._set_baud_register(baud)
@@ -213,7 +253,7 @@ class Servo:
 
     @property
     def protocol(self) -> int:
-        return 1 if self.model == "ax12a" else (1 if self._case.protocol == 1 else 2)
+        return 1 if self.ax else (1 if self._case.protocol == 1 else 2)
 
     @property
     def baud(self) -> int:
@@ -224,7 +264,7 @@ class Servo:
         self._set_baud_register(value)
 
     def _set_baud_register(self, baud: int) -> None:
-        codes = AX_BAUD if self.model == "ax12a" else XL_BAUD
+        codes = AX_BAUD if self.ax else XL_BAUD
         for code, bps in codes.items():
             if bps == baud:
                 self.table[self.t.BAUD] = code
@@ -234,11 +274,11 @@ class Servo:
 
     @property
     def psize(self) -> int:
-        return 2 if self.model == "ax12a" else 4
+        return 2 if self.ax else 4
 
     @property
     def centre_ticks(self) -> int:
-        return 512 if self.model == "ax12a" else 2048
+        return 512 if self.ax else 2048
 
     # ---- test controls
     def drop_replies(self, n: int) -> None:
@@ -259,7 +299,7 @@ class Servo:
     @hardware_error.setter
     def hardware_error(self, bits: int) -> None:
         self._hw_error = bits
-        if self.model == "ax12a":
+        if self.ax:
             if bits & self.table[AX.SHUTDOWN]:
                 self._set(AX.TORQUE_LIMIT, 2, 0)   # alarm shutdown zeroes the torque limit
         else:
@@ -297,23 +337,23 @@ class Servo:
         """Move toward the goal at the no-load speed while torque is on."""
         now = time.monotonic()
         dt, self._t_last = now - self._t_last, now
-        moving = self.torque_on and (self.model != "ax12a" or self._get(AX.TORQUE_LIMIT, 2) > 0)
+        moving = self.torque_on and (not self.ax or self._get(AX.TORQUE_LIMIT, 2) > 0)
         if moving:
             goal = self._get(self.t.GOAL, self.psize)
-            step = self.t.SPEED_DEG_S * self.t.TICKS_PER_DEG * dt
+            step = self.spec.speed_deg_s * self.spec.ticks_per_deg * dt
             delta = goal - self._pos
             self._pos = goal if abs(delta) <= step else self._pos + step * (1 if delta > 0 else -1)
         self._store_present()
 
     def _store_present(self) -> None:
         self._set(self.t.PRESENT, self.psize, int(round(self._pos)))
-        if self.model == "ax12a":
+        if self.ax:
             self.table[AX.MOVING] = int(self._get(AX.GOAL, 2) != int(round(self._pos)))
         else:
             self.table[XL.MOVING] = int(self._get(XL.GOAL, 4) != int(round(self._pos)))
 
     def _voltage_error(self) -> bool:
-        if self.model == "ax12a":
+        if self.ax:
             v = self.table[AX.VOLTAGE]
             return not self.table[AX.MIN_VOLTAGE] <= v <= self.table[AX.MAX_VOLTAGE]
         v = self._get(XL.VOLTAGE, 2)
@@ -321,7 +361,7 @@ class Servo:
 
     def status_error(self) -> int:
         """Error byte of a status packet (before instruction-specific errors)."""
-        if self.model == "ax12a":
+        if self.ax:
             return self._hw_error | (E1_VOLTAGE if self._voltage_error() else 0)
         if self._voltage_error():
             self.table[XL.HW_ERROR] |= 0x01
@@ -338,7 +378,7 @@ class Servo:
     # ---- instructions: each returns an error code (protocol 1: bits, protocol 2: number)
     def read(self, addr: int, size: int) -> tuple[int, bytes]:
         self._advance()
-        if addr + size > self.t.SIZE or size == 0:
+        if addr + size > self.spec.size or size == 0:
             return (E1_RANGE if self.protocol == 1 else E2_ACCESS), b""
         return 0, bytes(self.table[addr:addr + size])
 
@@ -346,9 +386,9 @@ class Servo:
         """Apply a write as the servo does; returns 0 or the error (protocol's encoding)."""
         p1 = self.protocol == 1
         end = addr + len(data)
-        if not data or end > self.t.SIZE or any(a in self.t.READ_ONLY for a in range(addr, end)):
+        if not data or end > self.spec.size or any(a in self.t.READ_ONLY for a in range(addr, end)):
             return E1_RANGE if p1 else E2_ACCESS
-        if self.model != "ax12a" and addr < XL.EEPROM_END and self.table[XL.TORQUE_ENABLE]:
+        if not self.ax and addr < XL.EEPROM_END and self.table[XL.TORQUE_ENABLE]:
             return E2_ACCESS  # EEPROM is locked while torque is on (2.0 servos)
         goal = self.t.GOAL
         if addr <= goal < end or addr < goal + self.psize <= end:
@@ -361,7 +401,7 @@ class Servo:
             if not lo <= value <= hi:
                 self.refused_goals.append(value)
                 return E1_ANGLE if p1 else E2_LIMIT
-        if self.model != "ax12a" and addr <= XL.TORQUE_ENABLE < end and data[XL.TORQUE_ENABLE - addr] \
+        if not self.ax and addr <= XL.TORQUE_ENABLE < end and data[XL.TORQUE_ENABLE - addr] \
                 and self.table[XL.HW_ERROR] & self.table[XL.SHUTDOWN]:
             return E2_RESULT  # shut down by a hardware error: only a reboot clears it
         self._advance()
@@ -373,7 +413,7 @@ class Servo:
         return 0
 
     def _limits(self) -> tuple[int, int]:
-        if self.model == "ax12a":
+        if self.ax:
             lo, hi = self._get(AX.CW_LIMIT, 2), self._get(AX.CCW_LIMIT, 2)
             return (lo, hi) if (lo or hi) else (0, 1023)   # both 0: wheel mode, any goal
         return self._get(XL.MIN_POS, 4), self._get(XL.MAX_POS, 4)
@@ -383,12 +423,12 @@ class Servo:
         end = addr + len(data)
         siblings = getattr(self._case, "members", (self,))
         if addr <= self.t.BAUD < end:
-            bps = (AX_BAUD if self.model == "ax12a" else XL_BAUD).get(self.table[self.t.BAUD])
+            bps = (AX_BAUD if self.ax else XL_BAUD).get(self.table[self.t.BAUD])
             if bps:
                 self._case.baud = bps
                 for s in siblings:
                     s.table[s.t.BAUD] = self.table[self.t.BAUD]
-        if self.model != "ax12a" and addr <= XL.PROTOCOL < end:
+        if not self.ax and addr <= XL.PROTOCOL < end:
             self._case.protocol = 1 if self.table[XL.PROTOCOL] == 1 else 2
             for s in siblings:
                 s.table[XL.PROTOCOL] = self.table[XL.PROTOCOL]
@@ -398,17 +438,16 @@ class Servo:
         torque off, holding where it is."""
         dxl_id, baud_code = self.id, self.table[self.t.BAUD]
         self._advance()
-        self.table[:] = bytes(self.t.SIZE)
-        for addr, v in self.t.RESET.items():
+        self.table[:] = bytes(self.spec.size)
+        for addr, v in self.spec.reset.items():
             self.table[addr] = v
-        self.table[0], self.table[1] = self.model_number & 0xFF, self.model_number >> 8
         if keep_id:
             self.table[self.t.ID] = dxl_id
         code = baud_code if keep_baud else self.t.RESET[self.t.BAUD]
         for s in getattr(self._case, "members", (self,)):
             s.table[s.t.BAUD] = code
-        self._case.baud = (AX_BAUD if self.model == "ax12a" else XL_BAUD)[code]
-        if self.model != "ax12a":
+        self._case.baud = (AX_BAUD if self.ax else XL_BAUD)[code]
+        if not self.ax:
             self._case.protocol = 2
         self._hw_error = 0
         self._set(self.t.GOAL, self.psize, int(round(self._pos)))
@@ -443,10 +482,8 @@ def servos_for_board(board, baud: int | None = None) -> list[Servo]:
     out, pending = [], {}
     for j in board.joints:
         bps = baud or board.bus(j.bus).baud
-        if j.model == "ax12a":
-            out.append(ax12a(j.id, bps))
-        elif j.model == "xl430":
-            out.append(xl430(j.id, bps))
+        if j.model != "2xl430":
+            out.append(Servo(j.model, j.id, bps))
         elif j.module in pending:
             first = pending.pop(j.module)
             out.extend(two_xl430(first.id, j.id, bps))

@@ -136,6 +136,6 @@ class VirtualRobot:
         """Each toe's counts from where its lift servo is now (or the robot held up)."""
         with self.emulator.lock:
             for chip, electrode, servo, side, orientation in self._legs:
-                angle_deg = orientation * (servo.present_ticks - servo.centre_ticks) / servo.t.TICKS_PER_DEG
+                angle_deg = orientation * (servo.present_ticks - servo.centre_ticks) / servo.spec.ticks_per_deg
                 up = 1.0 if self.held else min(1.0, max(0.0, side * angle_deg / LIFT_CLEAR_DEG))
                 chip.set_filtered(electrode, round(GROUNDED_COUNTS + up * (SUSPENDED_COUNTS - GROUNDED_COUNTS)))

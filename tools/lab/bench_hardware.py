@@ -12,6 +12,7 @@ import statistics
 import time
 
 from polypod import boards
+from polypod.boards.servos import MODELS
 
 TICKS = 300
 
@@ -111,14 +112,13 @@ def run(board_name: str) -> list[str]:
             b0, n0 = emu.bytes_received, len(emu.log)
             naive_s = []
             naive_ticks = 60
+            goal_items = [MODELS[jt.model].role("goal") for jt in board.joints]
             for k in range(naive_ticks):
                 gait.sample((k + 1) * clock.dt, math.radians(10.0), goals, stance)
                 t0 = time.perf_counter()
-                for jt, g in zip(board.joints, goals):
+                for jt, g, goal in zip(board.joints, goals, goal_items):
                     ticks, _ = joint_to_ticks(jt, g)
-                    protocol = 1 if jt.model == "ax12a" else 2
-                    addr, size = (30, 2) if protocol == 1 else (116, 4)
-                    port.write(jt.id, protocol, addr, size, ticks)
+                    port.write(jt.id, MODELS[jt.model].protocol, goal.addr, goal.size, ticks)
                 naive_s.append(time.perf_counter() - t0)
             emu.drain()
             naive_bytes = (emu.bytes_received - b0) / naive_ticks
@@ -160,7 +160,7 @@ def run(board_name: str) -> list[str]:
     # the same comparison on a real wire: wire time at the baud, the latency allowance per reply
     bus = base.buses[0]
     ms_per_byte = 10.0 / bus.baud * 1e3
-    n_ax = sum(1 for jt in base.joints if jt.model == "ax12a")
+    n_ax = sum(1 for jt in base.joints if MODELS[jt.model].protocol == 1)
     n_xl = len(base.joints) - n_ax
     naive_wire = ((9 + 6) * n_ax + (16 + 11) * n_xl) * ms_per_byte + len(base.joints) * bus.latency_ms
     ours_wire = ((8 + 3 * n_ax) + (14 + 5 * n_xl)) * ms_per_byte

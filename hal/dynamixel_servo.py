@@ -1,9 +1,19 @@
-"""One servo's control table over an open port, for `polypod servo`: its items by name
-from the servo catalogue (`polypod.boards.servos`), read and written in their units,
-refused in one line where the servo's table (or, with a board, the joint) forbids it."""
+"""One Dynamixel servo on an open port: its control table by item name, and the
+maintenance verbs the tools use (torque, present angle, health, ID, baud, reboot).
+
+The items are the servo catalogue's (`polypod.boards.servos`), read and written in
+their units, refused in one line where the servo's table (or, with a board, the
+joint) forbids it. `polypod servo`, `calibrate` and `doctor` talk to servos only
+through this class and `dynamixel_scan`: no register address outside the driver."""
 from __future__ import annotations
 
-from polypod.boards.servos import XL_OPERATING_MODES
+import math
+from dataclasses import dataclass
+
+from polypod.boards.servos import STATUS_RETURN_LEVELS, by_number
+from polypod.hal.dynamixel_table import (AX_STATUS_BIT_NAMES, XL_ALERT, XL_ERROR_NAMES, decode_status, error_names,
+                                         health_span, judge, joint_to_ticks, refusal_text, ticks_to_joint,
+                                         voltage_span)
 
 READ_RETRIES = 2
 LIMIT_ITEMS = {"cw_angle_limit": "min", "min_position_limit": "min", "ccw_angle_limit": "max",
@@ -14,13 +24,35 @@ class ServoError(ValueError):
     """One line naming the servo and the reason (polypod.cli prints it, exit 2)."""
 
 
-class Servo:
-    """One servo on an open port: its ID, protocol, catalogue model and control table,
-    and, with a board, the joint it drives."""
+@dataclass(frozen=True)
+class Health:
+    """One health read of a servo: present ticks (None if the read did not cover them),
+    input voltage, temperature and the hardware errors it reports."""
+    ticks: int | None
+    voltage_v: float | None
+    temperature_c: float | None
+    errors: tuple[str, ...]
 
-    def __init__(self, port, dxl_id: int, protocol: int, model, table: dict, joint=None, board_path: str = ""):
-        self.port, self.id, self.protocol, self.model, self.table = port, dxl_id, protocol, model, table
+    def problems(self, min_voltage_v: float) -> list[str]:
+        """Its errors and a low input voltage, judged as the loop judges them."""
+        return judge(list(self.errors), self.voltage_v, min_voltage_v)
+
+
+class Servo:
+    """One servo on an open port: its ID, protocol, catalogue model (and so its control
+    table), and, with a board, the joint it drives."""
+
+    def __init__(self, port, dxl_id: int, model, joint=None, board_path: str = "", protocol: int | None = None):
+        self.port, self.id, self.model = port, dxl_id, model
+        self.protocol = protocol or model.protocol
+        self.table = model.items
         self.joint, self.board_path = joint, board_path
+
+    @classmethod
+    def of(cls, port, joint, board_path: str = "") -> "Servo":
+        """The servo of a board joint."""
+        from polypod.boards.servos import MODELS
+        return cls(port, joint.id, MODELS[joint.model], joint, board_path)
 
     def where(self) -> str:
         return f"ID {self.id} ({self.model.product}, protocol {self.protocol}.0, {self.port.baud} bps)"
@@ -72,8 +104,9 @@ class Servo:
         if it.name == "id":
             raise ServoError("a new ID goes through polypod calibrate set-id, which checks that no other servo "
                              "has it")
-        if it.name == "operating_mode" and value not in XL_OPERATING_MODES:
-            raise ServoError("operating_mode takes " + ", ".join(f"{k} ({v})" for k, v in XL_OPERATING_MODES.items())
+        modes = self.model.operating_modes
+        if it.name == "operating_mode" and value not in modes:
+            raise ServoError("operating_mode takes " + ", ".join(f"{k} ({v})" for k, v in modes.items())
                              + f", not {value}")
         if it.name == "baud_rate" and value not in self.model.baud_codes.values():
             raise ServoError(f"baud_rate code {value} is not one dynamixel-sdk can talk at; codes: "
@@ -113,20 +146,89 @@ class Servo:
         if refused:
             raise ServoError(f"{self.where()} refused {it.name} = {value}: {refused}")
 
+    # ---- the maintenance verbs
+    def torque(self, on: bool, retries: int = 2) -> bool:
+        """Torque on or off, confirmed by the servo's reply."""
+        return self.port.write(self.id, self.protocol, self.model.role("torque_enable").addr, 1, int(on),
+                               retries=retries)
+
+    def present_ticks(self, retries: int = 2) -> int | None:
+        present = self.model.role("present")
+        v = self.port.read(self.id, self.protocol, present.addr, present.size, retries=retries)
+        return None if v is None else decode_status(self.model, present.addr, present.size, v)[0]
+
+    def joint_deg(self, retries: int = 2, offset: bool = True) -> float | None:
+        """The present angle of its board joint, degrees (with the calibrated offset, or without)."""
+        ticks = self.present_ticks(retries)
+        if ticks is None:
+            return None
+        joint = self.joint if offset else _without_offset(self.joint)
+        return math.degrees(ticks_to_joint(joint, ticks))
+
+    def health(self, with_position: bool = True, retries: int = 2) -> Health | None:
+        """Read, decode and name what is wrong: position (if asked), voltage, temperature and
+        the hardware errors (1.0: the status byte of the read; 2.0: the hardware error status
+        register, read when the status flags an alert). None: no valid reply."""
+        m = self.model
+        addr, size = health_span(m) if with_position else voltage_span(m)
+        value, err = self.port.read_status(self.id, self.protocol, addr, size, retries=retries)
+        if value is None:
+            return None
+        ticks, volt, temp = decode_status(m, addr, size, value)
+        hw = 0
+        if self.protocol == 2 and err & XL_ALERT:
+            bits = self.port.read(self.id, 2, m.role("hardware_error").addr, 1)
+            hw = bits if bits is not None else -1
+        return Health(ticks, volt, temp, tuple(error_names(self.protocol, err, hw)))
+
+    def set_id(self, new_id: int) -> bool:
+        """Renumber: torque off first (a 2.0 servo takes EEPROM writes only with torque off),
+        then the ID, confirmed by the servo answering at the new ID and not the old."""
+        from polypod.hal.dynamixel_scan import ping_known
+        self.torque(False, retries=0)
+        # the reply comes from the new ID, which the SDK does not accept: check by pinging
+        self.port.write(self.id, self.protocol, self.model.role("id").addr, 1, new_id)
+        if ping_known(self.port, new_id, self.protocol) != self.model.number or \
+                ping_known(self.port, self.id, self.protocol) is not None:
+            return False
+        self.id = new_id
+        return True
+
+    def set_baud(self, bps: int) -> None:
+        """Move the servo to `bps`: it answers at the new rate from its next packet on, so no
+        reply is awaited (the two axes of a 2XL430 share one)."""
+        self.port.write(self.id, self.protocol, self.model.role("baud").addr, 1, self.model.baud_codes[bps])
+
+    def write_code(self, name: str, value: int) -> bool:
+        """One item written as it is, confirmed by the reply (no checks: the driver's own
+        steps, e.g. a baud code put back after a reset)."""
+        it = self.item(name)
+        return self.port.write(self.id, self.protocol, it.addr, it.size, value)
+
+    def reboot(self) -> bool:
+        """Protocol 2.0 reboot (clears a hardware error); True when acknowledged."""
+        return self.port.reboot(self.id)
+
+    def factory_reset(self, option: int = 0xFF) -> bool:
+        """The servo's factory reset (2.0 `option`: 0xFF everything, 0x01 all but the ID,
+        0x02 all but the ID and baud; 1.0 resets everything)."""
+        return self.port.factory_reset(self.id, self.protocol, option)
+
+    def answers_as_board_says(self) -> bool:
+        from polypod.hal.dynamixel_scan import ping_known
+        return ping_known(self.port, self.id, self.protocol) == self.model.number
+
     # ---- angles
     def limit_names(self) -> str:
-        return "cw_angle_limit, ccw_angle_limit" if self.model.name == "ax12a" \
-            else "min_position_limit, max_position_limit"
+        return f"{self.model.role('min_limit').name}, {self.model.role('max_limit').name}"
 
     def angle_limits(self) -> tuple[int, int]:
-        if self.model.name == "ax12a":
-            v = self.read_items([self.item("cw_angle_limit"), self.item("ccw_angle_limit")])
-            lo, hi = v["cw_angle_limit"], v["ccw_angle_limit"]
-            if lo == hi == 0:
-                raise ServoError(f"{self.where()} is in wheel mode (both angle limits 0): it takes no position")
-            return lo, hi
-        v = self.read_items([self.item("max_position_limit"), self.item("min_position_limit")])
-        return v["min_position_limit"], v["max_position_limit"]
+        lo_it, hi_it = self.model.role("min_limit"), self.model.role("max_limit")
+        v = self.read_items([lo_it, hi_it])
+        lo, hi = v[lo_it.name], v[hi_it.name]
+        if self.protocol == 1 and lo == hi == 0:
+            raise ServoError(f"{self.where()} is in wheel mode (both angle limits 0): it takes no position")
+        return lo, hi
 
     def deg(self, ticks: int) -> float:
         """Degrees from the servo's centre: the one convention of this command."""
@@ -137,12 +239,10 @@ class Servo:
 
     def joint_ticks(self) -> tuple[int, int]:
         """The board joint's limits as this servo's ticks (what `calibrate setup` writes)."""
-        from polypod.hal.dynamixel_table import joint_to_ticks
         a, b = joint_to_ticks(self.joint, self.joint.min_rad)[0], joint_to_ticks(self.joint, self.joint.max_rad)[0]
         return min(a, b), max(a, b)
 
     def joint_limits(self) -> str:
-        import math
         j, (lo, hi) = self.joint, self.joint_ticks()
         return (f"{j.name}'s joint limits in {self.board_path} "
                 f"({math.degrees(j.min_rad):g}..{math.degrees(j.max_rad):g} deg joint angle = {lo}..{hi} ticks = "
@@ -151,14 +251,12 @@ class Servo:
     # ---- what a value means
     def meaning(self, it, value: int | None) -> str:
         """A value in its units (angles about the centre), or what a code stands for."""
-        from polypod.boards.servos import STATUS_RETURN_LEVELS
-        from polypod.hal.dynamixel_table import AX_STATUS_BIT_NAMES, XL_ERROR_NAMES
         if value is None:
             return "unknown (no reply)"
         if it.position:
             return f"{self.deg(value):+.1f} deg from the centre"
         named = {"baud_rate": lambda v: baud_text(self.model, v),
-                 "operating_mode": lambda v: XL_OPERATING_MODES.get(v, ""),
+                 "operating_mode": lambda v: self.model.operating_modes.get(v, ""),
                  "status_return_level": lambda v: STATUS_RETURN_LEVELS.get(v, ""),
                  "torque_enable": lambda v: "on" if v else "off", "led": lambda v: "on" if v else "off",
                  "drive_mode": lambda v: "reverse" if v & 1 else "normal",
@@ -203,8 +301,17 @@ def decode(it, raw: int) -> int:
 
 
 def refusal(protocol: int, error: int) -> str:
-    from polypod.hal.dynamixel_table import refusal_text
     return refusal_text(protocol, error)
+
+
+def _without_offset(joint):
+    from dataclasses import replace
+    return replace(joint, offset_rad=0.0)
+
+
+def known_model(model_number: int | None):
+    """The catalogue record of a model number a scan found, or None."""
+    return by_number(model_number)
 
 
 def baud_text(model, code: int) -> str:
