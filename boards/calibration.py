@@ -17,11 +17,11 @@ from pathlib import Path
 
 from polypod.boards.config import BoardError, check_writable
 from polypod.boards.schema import Reader, parse_toml
+from polypod.boards.sensors import DEFAULT_SENSOR, SENSORS
 
 SECTIONS = ("offsets_deg", "thresholds_counts", "meta")
 MAX_OFFSET_DEG = 30.0               # a joint offset is within +-30 degrees of the servo's centre
-DEFAULT_THRESHOLD_COUNTS = 50       # paper: a reading below 50 counts is contact
-MAX_COUNTS = 1023                   # the MPR121's 10-bit filtered data
+DEFAULT_THRESHOLD_COUNTS = SENSORS[DEFAULT_SENSOR].default_threshold_counts   # the MPR121's: the paper's 50
 
 
 def calibration_path_for(board_path: Path) -> Path:
@@ -51,11 +51,12 @@ def parse_calibration(path: Path) -> tuple[dict, bytes]:
         raise BoardError(f"{path}: not valid TOML: {e}") from None
 
 
-def check_calibration(cal: dict, path: str, joint_names, leg_names) -> tuple[dict[str, float], dict[str, int]]:
-    """Validate a calibration table against a board's joints and legs.
+def check_calibration(cal: dict, path: str, joint_names, leg_names,
+                      sensor=SENSORS[DEFAULT_SENSOR]) -> tuple[dict[str, float], dict[str, int]]:
+    """Validate a calibration table against a board's joints and legs (and its toe sensor).
 
     Returns (offset in degrees per joint, threshold in counts per leg), every joint
-    and leg present (0 deg and DEFAULT_THRESHOLD_COUNTS where the file has none)."""
+    and leg present (0 deg and the sensor's default threshold where the file has none)."""
     r = Reader(path)
     for k in cal:
         if k not in SECTIONS:
@@ -80,10 +81,11 @@ def check_calibration(cal: dict, path: str, joint_names, leg_names) -> tuple[dic
                          "degrees (re-run polypod calibrate zero)")
         out_offsets[name] = off
     for name in leg_names:
-        th = r.value(thresholds.get(name, DEFAULT_THRESHOLD_COUNTS), int, f"thresholds_counts.{name}",
+        th = r.value(thresholds.get(name, sensor.default_threshold_counts), int, f"thresholds_counts.{name}",
                      "an integer count")
-        if not 0 < th <= MAX_COUNTS:
-            raise r.fail(f"thresholds_counts.{name}", f"{th} is not allowed; use 1..{MAX_COUNTS} counts")
+        if not 0 < th <= sensor.counts_max:
+            raise r.fail(f"thresholds_counts.{name}", f"{th} is not allowed; use 1..{sensor.counts_max} counts "
+                         f"(the {sensor.name} reads 0..{sensor.counts_max})")
         out_thresholds[name] = th
     return out_offsets, out_thresholds
 
@@ -92,13 +94,14 @@ def span(names: list[str]) -> str:
     return f"{names[0]}..{names[-1]}" if len(names) > 6 else ", ".join(names)
 
 
-def format_calibration(offsets_deg: dict[str, float], thresholds_counts: dict[str, int], meta: dict[str, str]) -> str:
+def format_calibration(offsets_deg: dict[str, float], thresholds_counts: dict[str, int], meta: dict[str, str],
+                       contact_below: bool = True) -> str:
     """The calibration file's text (format: docs/boards.md, "Calibration file")."""
     lines = ["# polypod calibration file: written by `polypod calibrate`; safe to edit by hand.", "", "[meta]"]
     lines += [f'{k} = "{v}"' for k, v in sorted(meta.items())]
     lines += ["", "[offsets_deg]  # servo angle = centre + orientation x (joint angle + offset)"]
     lines += [f"{k} = {v:.3f}" for k, v in offsets_deg.items()]
-    lines += ["", "[thresholds_counts]  # filtered counts below this are contact"]
+    lines += ["", "[thresholds_counts]  # counts " + ("below" if contact_below else "above") + " this are contact"]
     lines += [f"{k} = {int(v)}" for k, v in thresholds_counts.items()]
     return "\n".join(lines) + "\n"
 
@@ -128,9 +131,10 @@ def write_calibration(board, offsets_deg: dict | None = None, thresholds_counts:
     meta.update({"board": board.name, "tool": tool})
     if step:
         meta[step] = datetime.now(timezone.utc).isoformat(timespec="seconds")
-    text = format_calibration(offsets, th, {k: str(v) for k, v in meta.items()})
+    sensor = board.sensors.model
+    text = format_calibration(offsets, th, {k: str(v) for k, v in meta.items()}, sensor.contact_below)
     path = calibration_path_for(Path(board.path))
-    check_calibration(tomllib.loads(text), str(path), board.joint_names, board.leg_names)
+    check_calibration(tomllib.loads(text), str(path), board.joint_names, board.leg_names, sensor)
     try:
         write_atomic(path, text)
     except OSError as e:

@@ -79,6 +79,7 @@ class Safety:
 @dataclass(frozen=True)
 class Bus:
     name: str
+    driver: str        # the bus's driver: dynamixel
     device: str
     baud: int
     latency_ms: float
@@ -91,7 +92,7 @@ class Joint:
     name: str          # e.g. "body_yaw_3"
     role: str          # one of ROLES
     module: int        # 1..N, from the head
-    model: str         # ax12a | xl430 | 2xl430
+    model: str         # a servo of the catalogue (polypod.boards.servos), e.g. ax12a, 2xl430, xl330_m288
     bus: str
     id: int
     orientation: int   # +1 | -1: servo direction relative to the joint convention
@@ -118,10 +119,18 @@ class Leg:
 
 @dataclass(frozen=True)
 class Sensors:
+    driver: str                # a toe sensor of the catalogue (polypod.boards.sensors): mpr121 | ads1115
     i2c_bus: int | str
     i2c_clock_hz: float
     error_budget_s: float
     chips: tuple[Chip, ...]
+    settings: dict = field(default_factory=dict, compare=False)   # the driver's own keys (its schema)
+
+    @property
+    def model(self):
+        """The toe sensor's catalogue record: channels, range, polarity, counts model."""
+        from polypod.boards.sensors import SENSORS
+        return SENSORS[self.driver]
 
 
 @dataclass(frozen=True)

@@ -13,11 +13,12 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Iterable
 
-from polypod.boards.calibration import (DEFAULT_THRESHOLD_COUNTS, calibration_path_for, check_calibration,
+from polypod.boards.calibration import (calibration_path_for, check_calibration,
                                         parse_calibration, span)
 from polypod.boards.config import (Board, BoardError, Bus, Chip, Controller, GaitSection, Geometry, Joint, Leg, Loop,
                                    Safety, Sensors, ROLES)
-from polypod.boards.schema import TOO_DEEP, TOP_LEVEL, Reader, one_line, parse_toml
+from polypod.boards.schema import SCHEMA, TOO_DEEP, TOP_LEVEL, Reader, one_line, parse_toml
+from polypod.boards.sensors import SENSORS
 from polypod.boards.servos import MODELS
 
 BOARDS_DIR = Path(__file__).resolve().parent
@@ -133,7 +134,7 @@ def build_board(raw: dict, path: str, cal: dict | None = None, cal_path: str = "
     buses = _buses(r, raw["buses"])
     sensors = _sensors(r, raw["sensors"])
     joints = _joints(r, raw["joints"], n, buses)
-    legs = _legs(r, raw["legs"], n, sensors.chips)
+    legs = _legs(r, raw["legs"], n, sensors)
 
     # One lift motor and one shoulder motor per module (this robot): one leg up at a
     # time, theta_r = -theta_l: both hold only at D = 0.5 (firmware/CONVENTIONS.md, "Gait").
@@ -143,7 +144,7 @@ def build_board(raw: dict, path: str, cal: dict | None = None, cal_path: str = "
 
     # the calibration file: its one validator, then its values into the joints and legs
     offsets_deg, thresholds = check_calibration(cal or {}, cal_path or path, [j.name for j in joints],
-                                              [leg.name for leg in legs])
+                                              [leg.name for leg in legs], sensors.model)
     joints = [replace(j, offset_rad=rad(offsets_deg[j.name])) for j in joints]
     legs = [replace(leg, threshold_counts=thresholds[leg.name]) for leg in legs]
 
@@ -171,7 +172,8 @@ def _buses(r: Reader, raw) -> tuple[Bus, ...]:
     buses = []
     for bname, braw in r.table(raw, "buses").items():
         b = r.section(braw, "bus", f"buses.{bname}")
-        buses.append(Bus(bname, b["device"], b["baud"], b["latency_ms"], b["error_budget_s"], b["sync_read_present"]))
+        buses.append(Bus(bname, b["driver"], b["device"], b["baud"], b["latency_ms"], b["error_budget_s"],
+                         b["sync_read_present"]))
     if not buses:
         raise r.fail("buses", "no bus declared; add a [buses.NAME] table with a device")
 
@@ -179,17 +181,35 @@ def _buses(r: Reader, raw) -> tuple[Bus, ...]:
 
 
 def _sensors(r: Reader, raw) -> Sensors:
-    sens = r.section(raw, "sensors", "sensors")
+    """The [sensors] table: the keys every toe sensor has, then its driver's own (the
+    catalogue record's schema), its chips at the addresses that sensor can have."""
+    driver = _sensor_driver(r, raw)
+    model = SENSORS[driver]
+    sens = r.section(raw, "sensors", "sensors", extra=model.settings)
     chips = []
+    addresses = ", ".join(f"0x{a:02X}" for a in model.addresses)
     for cname, craw in r.table(sens["chips"], "sensors.chips").items():
         c = r.section(craw, "chip", f"sensors.chips.{cname}")
+        if c["address"] not in model.addresses:
+            raise r.fail(f"sensors.chips.{cname}.address", f"0x{c['address']:02X} is not an address a "
+                         f"{model.name} can have; use {addresses}")
         if any(ch.address == c["address"] for ch in chips):
             raise r.fail(f"sensors.chips.{cname}.address", f"0x{c['address']:02X} is used by another chip; "
-                         "each MPR121 needs its own address")
+                         f"each {model.name} needs its own address")
         chips.append(Chip(cname, c["address"]))
-    if not chips or len(chips) > 4:
-        raise r.fail("sensors.chips", "declare 1 to 4 MPR121 chips")
-    return Sensors(sens["i2c_bus"], sens["i2c_clock_hz"], sens["error_budget_s"], tuple(chips))
+    if not chips or len(chips) > len(model.addresses):
+        raise r.fail("sensors.chips", f"declare 1 to {len(model.addresses)} {model.name} chips")
+    settings = {k: sens[k] for k in model.settings}
+    return Sensors(driver, sens["i2c_bus"], sens["i2c_clock_hz"], sens["error_budget_s"], tuple(chips), settings)
+
+
+def _sensor_driver(r: Reader, raw) -> str:
+    typ, default, check, allowed = SCHEMA["sensors"]["driver"]
+    value = r.table(raw, "sensors").get("driver", default)
+    value = r.value(value, typ, "sensors.driver", allowed)
+    if not check(value):
+        raise r.fail("sensors.driver", f"{value!r} is not allowed; use {allowed}")
+    return value
 
 
 
@@ -227,26 +247,30 @@ def _joints(r: Reader, raw, n: int, buses) -> list[Joint]:
     return joints
 
 
-def _legs(r: Reader, raw, n: int, chips) -> list[Leg]:
+def _legs(r: Reader, raw, n: int, sensors) -> list[Leg]:
     legs_raw = r.table(raw, "legs")
     leg_names = [f"{s}{i}" for s in "LR" for i in range(1, n + 1)]
     for k in legs_raw:
         if k not in leg_names:
             raise r.fail(f"legs.{k}", f"unknown leg; a {n}-module board has legs " + span(leg_names))
     legs, used = [], {}
-    chip_names = {c.name for c in chips}
+    chip_names = {c.name for c in sensors.chips}
+    model = sensors.model
     for name in leg_names:
         if name not in legs_raw:
             raise r.fail(f"legs.{name}", "leg without electrode; add " + name + ' = { chip = "...", electrode = N }')
         lg = r.section(legs_raw[name], "leg", f"legs.{name}")
         if lg["chip"] not in chip_names:
             raise r.fail(f"legs.{name}.chip", f"{lg['chip']!r} is not a declared chip; chips: " + ", ".join(sorted(chip_names)))
+        if lg["electrode"] >= model.channels:
+            raise r.fail(f"legs.{name}.electrode", f"{lg['electrode']} is not an input of the {model.name}; use "
+                         f"0..{model.channels - 1}")
         slot = (lg["chip"], lg["electrode"])
         if slot in used:
             raise r.fail(f"legs.{name}.electrode", f"electrode {lg['electrode']} of chip {lg['chip']} is "
                          f"already used by {used[slot]}; give each leg its own electrode")
         used[slot] = name
         legs.append(Leg(name, name[0], int(name[1:]), lg["chip"], lg["electrode"],
-                        DEFAULT_THRESHOLD_COUNTS))
+                        model.default_threshold_counts))
 
     return legs

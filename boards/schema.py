@@ -11,10 +11,12 @@ import unicodedata
 from typing import Any
 
 from polypod.boards.config import BoardError
+from polypod.boards.sensors import DEFAULT_SENSOR, SENSORS
 from polypod.boards.servos import MODELS
 
 CONTROLLER_MODES = ("open", "feedback", "model", "seek")   # the firmware's controller table has these keys
 SERVO_POLICIES = ("stop", "log")
+BUS_DRIVERS = ("dynamixel",)      # the Dynamixel backend (hal.dynamixel) drives every servo of the catalogue
 A_V_CAP_DEG = 50.0  # paper: above 50 deg the modules collide
 
 # Each key: (type, default or REQUIRED, check, "what is allowed").
@@ -90,6 +92,7 @@ SCHEMA: dict[str, dict[str, tuple]] = {
         "on_servo_error": (str, "stop", lambda v: v in SERVO_POLICIES, "one of " + ", ".join(SERVO_POLICIES)),
     },
     "bus": {
+        "driver": (str, "dynamixel", lambda v: v in BUS_DRIVERS, "one of " + ", ".join(BUS_DRIVERS)),
         "device": (str, REQUIRED, *_ANY),
         "baud": (int, 1000000, lambda v: _BAUDS[0] <= v <= _BAUDS[-1],
                  f"a baud rate from {_BAUDS[0]} to {_BAUDS[-1]} (what the servos can be set to)"),
@@ -98,6 +101,7 @@ SCHEMA: dict[str, dict[str, tuple]] = {
         "sync_read_present": (bool, False, *_ANY),
     },
     "sensors": {
+        "driver": (str, DEFAULT_SENSOR, lambda v: v in SENSORS, "a toe sensor: one of " + ", ".join(SENSORS)),
         "i2c_bus": ((int, str), 1, lambda v: isinstance(v, str) or 0 <= v <= 255,
                     "a bus number from 0 to 255 (/dev/i2c-N) or a device path"),
         "i2c_clock_hz": (float, 100000.0, lambda v: 1e4 <= v <= 3.4e6, "a clock from 10000 to 3400000 Hz"),
@@ -105,7 +109,7 @@ SCHEMA: dict[str, dict[str, tuple]] = {
         "chips": (dict, REQUIRED, *_ANY),
     },
     "chip": {
-        "address": (int, REQUIRED, lambda v: 0x5A <= v <= 0x5D, "an MPR121 address 0x5A..0x5D"),
+        "address": (int, REQUIRED, lambda v: 0 <= v <= 0x7F, "a 7-bit I2C address"),
     },
     "joint": {
         "model": (str, REQUIRED, lambda v: v in MODELS, "one of " + ", ".join(MODELS)
@@ -118,7 +122,7 @@ SCHEMA: dict[str, dict[str, tuple]] = {
     },
     "leg": {
         "chip": (str, REQUIRED, *_ANY),
-        "electrode": (int, REQUIRED, lambda v: 0 <= v <= 11, "an electrode from 0 to 11"),
+        "electrode": (int, REQUIRED, lambda v: 0 <= v <= 255, "the chip's input the toe is wired to"),
     },
 }
 TOP_LEVEL = ("robot", "geometry", "gait", "controller", "loop", "safety", "buses", "sensors", "legs", "joints")
@@ -142,8 +146,9 @@ class Reader:
                                 "names are printable characters on one line")
         return raw
 
-    def section(self, raw: dict, schema_name: str, key: str) -> dict:
-        schema = SCHEMA[schema_name]
+    def section(self, raw: dict, schema_name: str, key: str, extra: dict | None = None) -> dict:
+        """`extra`: keys of a driver's own (its schema, same form) allowed beside the section's."""
+        schema = {**SCHEMA[schema_name], **(extra or {})}
         raw = self.table(raw, key)
         for k in raw:
             if k not in schema:

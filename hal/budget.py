@@ -4,7 +4,8 @@ It follows what the backends do (hal.dynamixel, hal.mpr121), per Dynamixel bus:
 one sync write per protocol every tick; one other transaction (the next AX-12A
 round-robin read, which carries the AX health about once a second, or once a second
 the XL430 health sync read in its place); optionally a sync read of XL430 positions.
-Per MPR121 chip: one block read of the electrodes in use. The buses are served one
+The toe sensors' transactions are their driver's (`i2c_transactions`: per MPR121
+chip, one block read of the electrodes in use). The buses are served one
 after the other in the loop's thread, so their times add. The highest loop rate lets
 the worst tick's bus time take at most BUS_SHARE of the period (the rest is compute
 and scheduling jitter).
@@ -21,8 +22,8 @@ from dataclasses import dataclass
 from polypod.boards.servos import MODELS
 from polypod.hal.dynamixel import HEALTH_PERIOD_S, xl_read_period_s
 from polypod.hal.dynamixel_table import health_span, voltage_span
+from polypod.hal.drivers import sensor_module
 from polypod.hal.interfaces import HalConfigError
-from polypod.hal.mpr121 import MODE_CHECK_PERIOD_S
 
 BUS_SHARE = 0.75
 BITS_PER_UART_BYTE = 10
@@ -62,6 +63,23 @@ def sync_read2(n: int, size: int) -> tuple[int, int]:
 def i2c_block_read_bits(n: int) -> int:
     # S, address+W, register, Sr, address+R, n data bytes, P (each byte 8 bits + ACK)
     return 1 + 9 + 9 + 1 + 9 + 9 * n + 1
+
+
+def i2c_block_write_bits(n: int) -> int:
+    # S, address+W, register, n data bytes, P
+    return 1 + 9 + 9 + 9 * n + 1
+
+
+@dataclass(frozen=True)
+class I2CTiming:
+    """Wire time of I2C transfers at the board's clock, for the sensor drivers' budgets."""
+    clock_hz: float
+
+    def read_ms(self, n: int) -> float:
+        return i2c_block_read_bits(n) / self.clock_hz * 1e3
+
+    def write_ms(self, n: int) -> float:
+        return i2c_block_write_bits(n) / self.clock_hz * 1e3
 
 
 def _names(joints) -> str:
@@ -107,19 +125,9 @@ def transactions(board, sync_read_xl: bool | None = None) -> list[Transaction]:
         if xl and not sync_read_xl:      # often enough that a silence past the error budget is seen
             add(f"2.0 sync read, {len(xl)} {xl_name} voltage and temperature",
                 *sync_read2(len(xl), voltage_span(xl_model)[1]), max(1.0, xl_read_period_s(bus) * rate), "other")
-    s = board.sensors
-    for chip in s.chips:
-        es = [leg.electrode for leg in board.legs if leg.chip == chip.name]
-        if not es:
-            continue
-        n = 2 * (max(es) - min(es) + 1)
-        t = i2c_block_read_bits(n) / s.i2c_clock_hz * 1e3
-        out.append(Transaction("i2c", f"MPR121 {chip.name} (0x{chip.address:02X}) block read, {n} bytes",
-                               2, n, t, 1))
-        # its run-mode check (ECR read back): one chip a tick, each about once a second
-        out.append(Transaction("i2c", f"MPR121 {chip.name} ECR read-back (reset check)", 2, 1,
-                               i2c_block_read_bits(1) / s.i2c_clock_hz * 1e3, max(1.0, MODE_CHECK_PERIOD_S * rate),
-                               "mprcheck"))
+    timing = I2CTiming(board.sensors.i2c_clock_hz)
+    for what, b_out, b_in, ms, every, slot in sensor_module(board).i2c_transactions(board, timing):
+        out.append(Transaction("i2c", what, b_out, b_in, ms, every, slot))
     return out
 
 

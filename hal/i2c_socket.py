@@ -6,7 +6,8 @@ same MPR121 driver. Every other bus (a number, a /dev path) goes to smbus2: this
 never the default.
 
 One JSON object a line each way. Request: `{"op": "read_byte" | "write_byte" |
-"read_block", "addr": A, "reg": R, "value": V | "length": N}`. Reply: `{"value": V}`,
+"read_block" | "write_block", "addr": A, "reg": R, "value": V | "length": N | "data":
+[...]}`. Reply: `{"value": V}`,
 `{"data": [...]}`, `{}` for a write, or `{"errno": E}` for a transfer the bus
 refused (a NACK is errno 121), raised here as the OSError smbus2 would raise.
 
@@ -39,7 +40,7 @@ MAX_REPLY_BYTES = 4096      # the longest reply, a 256-byte block, is about 1.3 
 
 
 class SocketI2CBus:
-    """The part of smbus2.SMBus the MPR121 driver and doctor use."""
+    """The part of smbus2.SMBus the toe-sensor drivers and doctor use."""
 
     def __init__(self, path: str, timeout_s: float = TRANSFER_TIMEOUT_S):
         self.path = path
@@ -108,6 +109,9 @@ class SocketI2CBus:
 
     def read_i2c_block_data(self, i2c_addr: int, register: int, length: int, force=None) -> list[int]:
         return self._field(self._call(op="read_block", addr=i2c_addr, reg=register, length=length), "data")
+
+    def write_i2c_block_data(self, i2c_addr: int, register: int, data, force=None) -> None:
+        self._call(op="write_block", addr=i2c_addr, reg=register, data=list(data))
 
     def close(self) -> None:
         self._drop()

@@ -11,15 +11,19 @@ NO_CONTACT = 0
 UNKNOWN = -1  # not read this tick (I2C error, chip in fault): left out of gamma
 
 
-def contact_state(counts: int | None, threshold_counts: int) -> int:
-    """THE counts-to-contact decision, shared by every backend (simulators too).
+def contact_state(counts: int | None, threshold_counts: int, contact_below: bool = True) -> int:
+    """THE counts-to-contact decision, shared by every backend (simulators too); its
+    polarity is the toe sensor's (`board.sensors.model.contact_below`).
 
     MPR121 filtered data drops when the toe is grounded (paper: suspended > 200,
-    grounded < 5, contact below 50), so contact is `counts < threshold`.
+    grounded < 5, contact below 50), so there contact is `counts < threshold`; a
+    force-sensing resistor's reading rises with the load: `counts > threshold`.
     """
     if counts is None:
         return UNKNOWN
-    return CONTACT if counts < threshold_counts else NO_CONTACT
+    if contact_below:
+        return CONTACT if counts < threshold_counts else NO_CONTACT
+    return CONTACT if counts > threshold_counts else NO_CONTACT
 
 
 class HalError(RuntimeError):

@@ -1,4 +1,10 @@
-"""The hardware HAL: the board's Dynamixel buses and MPR121 toe sensors behind one `Hal`.
+"""The hardware HAL: the drivers the board names, composed behind one `Hal`.
+
+The board declares its hardware (ros2_control's hardware components): each bus its
+`driver` (dynamixel), the toe sensors theirs (`sensors.driver`: mpr121, ads1115); the
+registry `hal.drivers` maps the names to the drivers, and each driver has checked
+its own section as the board loaded. Here the bus budget is checked, once, before
+anything is opened: a loop rate the buses cannot carry is refused in one line.
 
 Whatever a driver or the library under it raises (`termios.error`,
 `serial.SerialException`, an `OSError` of a vanished adapter, a library's own bug)
@@ -8,10 +14,10 @@ from __future__ import annotations
 
 import functools
 
-from polypod.hal.budget import read_allowance_ms
-from polypod.hal.dynamixel import DynamixelJoints
+from polypod.hal.budget import check_rate, read_allowance_ms
+from polypod.hal.drivers import contacts_class, joints_class
+from polypod.hal.i2c_contacts import bus_path
 from polypod.hal.interfaces import Hal, HalError, HalFault, MonotonicClock
-from polypod.hal.mpr121 import Mpr121Contacts, Mpr121Settings, bus_path
 
 
 def describe(e: BaseException) -> str:
@@ -49,22 +55,24 @@ class Guarded:
 class HardwareHal(Hal):
     """`is_simulated=False`; the clock is the wall clock unless one is injected (tests).
 
-    Options: `sync_read_xl` reads XL430 present positions every tick by one sync read
-    (off by default: the AX-12A round-robin is the only per-tick read); `sysfs_root`
-    where the USB latency timer is looked up; `mpr121` the sensors' front-end settings.
+    Options: `sync_read_xl` reads the Protocol 2.0 servos' present positions every tick
+    by one sync read (off by default: the 1.0 round-robin is the only per-tick read);
+    `sysfs_root` where the USB latency timer is looked up.
     """
 
-    def __init__(self, board, clock=None, *, sync_read_xl: bool | None = None, sysfs_root: str = "/sys",
-                 mpr121: Mpr121Settings | None = None):
+    def __init__(self, board, clock=None, *, sync_read_xl: bool | None = None, sysfs_root: str = "/sys"):
         clock = clock or MonotonicClock()
         if sync_read_xl is None:
             sync_read_xl = board.sync_read_present
+        check_rate(board, sync_read_xl)
         buses = ", ".join(f"{b.name} ({b.device})" for b in board.buses)
-        joints = Guarded(DynamixelJoints(board, clock, self.emit, sync_read_xl=sync_read_xl, sysfs_root=sysfs_root,
-                                         read_allowance_ms=read_allowance_ms(board, sync_read_xl)),
-                         f"Dynamixel bus {buses}", board.buses[0].name if len(board.buses) == 1 else "dynamixel")
+        # one driver serves every bus (the schema has one bus driver, dynamixel, today)
+        joints = joints_class(board.buses[0])(board, clock, self.emit, sync_read_xl=sync_read_xl,
+                                              sysfs_root=sysfs_root,
+                                              read_allowance_ms=read_allowance_ms(board, sync_read_xl))
+        joints = Guarded(joints, f"Dynamixel bus {buses}", board.buses[0].name if len(board.buses) == 1 else "dynamixel")
         i2c = bus_path(board.sensors.i2c_bus)
-        contacts = Guarded(Mpr121Contacts(board, clock, self.emit, mpr121), f"I2C bus {i2c}", i2c)
+        contacts = Guarded(contacts_class(board)(board, clock, self.emit), f"I2C bus {i2c}", i2c)
         super().__init__(board=board, clock=clock, joints=joints, contacts=contacts, is_simulated=False)
 
     def configure(self) -> None:

@@ -20,7 +20,7 @@ from polypod.hal.interfaces import ContactReading, Hal, HalFault, contact_state
 from polypod.sim.balance import balance_velocity
 from polypod.sim.chain import pivot_offsets_m
 from polypod.sim.clock import VirtualClock
-from polypod.sim.counts import TOE_SENSOR, ToeCounts
+from polypod.sim.counts import counts_model
 from polypod.sim.terrain import Terrain, make_terrain
 
 
@@ -84,10 +84,11 @@ class KinematicParams:
     # rest of the body lets a module down (the physics simulator's whole chain lowers)
     chain_sag_ratio: float = _identified("chain_sag_ratio")
     support_neighbours: int = 1     # ASSUMPTION: modules each side whose footholds set the carried plane
-    # Toe sensor (paper: suspended > 200, grounded < 5, contact below 50)
-    suspended_counts: float = TOE_SENSOR.suspended_counts   # polypod.sim.counts.ToeSensor, shared
-    grounded_counts: float = TOE_SENSOR.grounded_counts
-    count_noise: float = TOE_SENSOR.noise_counts
+    # Toe sensor: None = the board's toe sensor's own figure (boards/sensors.py; MPR121: the
+    # paper's suspended > 200, grounded < 5, contact below 50), a number overrides it
+    suspended_counts: float | None = None
+    grounded_counts: float | None = None
+    count_noise: float | None = None
     toe_full_load_fraction: float = 0.5  # ASSUMPTION: load that presses the toe fully home / module weight
     # Numerics
     slip_regularisation_m_s: float = 1e-3  # eps of the smoothed Coulomb law; << toe speeds (~2 cm/s)
@@ -138,7 +139,8 @@ class _Contacts:
     def read(self) -> ContactReading:
         s = self._sim
         counts = s._sensor.read_all(s.toe_load, s._full_load_n)
-        return ContactReading([contact_state(c, t) for c, t in zip(counts, s._thresholds)], counts)
+        below = s._contact_below
+        return ContactReading([contact_state(c, t, below) for c, t in zip(counts, s._thresholds)], counts)
 
 
 class KinematicSim(Hal):
@@ -183,7 +185,8 @@ class KinematicSim(Hal):
         self.goals = [0.0] * (4 * n)
         self.torque = False
         self._thresholds = [leg.threshold_counts for leg in board.legs]
-        self._sensor = ToeCounts(p.suspended_counts, p.grounded_counts, p.count_noise, seed)
+        self._sensor = counts_model(board, seed, p.suspended_counts, p.grounded_counts, p.count_noise)
+        self._contact_below = board.sensors.model.contact_below
 
         # world pose of the head frame; its last body velocity (Newton warm start)
         self.x_m, self.y_m, self.heading_rad = 0.0, 0.0, 0.0

@@ -19,7 +19,7 @@ import numpy as np
 
 from polypod.hal.interfaces import ContactReading, Hal, HalConfigError, contact_state
 from polypod.sim.clock import VirtualClock
-from polypod.sim.counts import ToeCounts
+from polypod.sim.counts import counts_model
 from polypod.sim.mjcf import block_window, build_mjcf, derive
 from polypod.sim.physics_params import DEFAULT, PhysicsParams
 from polypod.sim.terrain import Terrain, make_terrain
@@ -60,8 +60,8 @@ class _Contacts:
         self._sim = sim
 
     def read(self) -> ContactReading:
-        counts = self._sim.toe_counts()
-        return ContactReading([contact_state(c, th) for c, th in zip(counts, self._sim._thresholds)], counts)
+        counts, below = self._sim.toe_counts(), self._sim._contact_below
+        return ContactReading([contact_state(c, th, below) for c, th in zip(counts, self._sim._thresholds)], counts)
 
 
 class PhysicsSim(Hal):
@@ -100,7 +100,8 @@ class PhysicsSim(Hal):
         self._steps_per_s = 1.0 / self.params.timestep_s
         self._carry_s = 0.0
         p = self.params
-        self._sensor = ToeCounts(p.counts_suspended, p.counts_grounded, p.counts_noise, self.seed)
+        self._sensor = counts_model(board, self.seed, p.counts_suspended, p.counts_grounded, p.counts_noise)
+        self._contact_below = board.sensors.model.contact_below
         self._full_load_n = p.toe_full_load_frac * (board.geometry.module_mass_kg
                                                     + 2 * board.geometry.leg_mass_kg) * 9.81
         # terrain: one mocap body with a k x k grid of boxes, centred on the block under the robot

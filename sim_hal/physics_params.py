@@ -21,7 +21,6 @@ import math
 from dataclasses import dataclass
 
 from polypod.boards.servos import MODELS
-from polypod.sim.counts import TOE_SENSOR
 
 
 
@@ -95,11 +94,12 @@ class PhysicsParams:
     toe_radius_m: float = 0.006                 # estimate: printed toe with electrode
     link_radius_m: float = 0.004                # estimate: leg link thickness
 
-    # ---- toe sensor (MPR121 counts from the toe's normal load: sim_hal/counts.py, shared
-    # with the kinematic simulator so both sensors look alike to the firmware)
-    counts_suspended: float = TOE_SENSOR.suspended_counts   # polypod.sim.counts.ToeSensor, shared
-    counts_grounded: float = TOE_SENSOR.grounded_counts     # with the kinematic simulator
-    counts_noise: float = TOE_SENSOR.noise_counts
+    # ---- toe sensor (the board's toe sensor's counts from the toe's normal load:
+    # sim_hal/counts.py, shared with the kinematic simulator so both look alike to the firmware);
+    # None = the board's toe sensor's own figure (boards/sensors.py), a number overrides it
+    counts_suspended: float | None = None
+    counts_grounded: float | None = None
+    counts_noise: float | None = None
     toe_full_load_frac: float = 0.5
     # estimate: the toe's sprung plunger ("a slight range of linear motion", paper) is
     # fully pressed at this fraction of one module's weight (as the kinematic sim);

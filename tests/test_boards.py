@@ -89,7 +89,7 @@ def test_unknown_section_and_bad_toml(write_board):
 
 def test_unknown_board_lists_valid_ones():
     msg = one_line_error("centipede99")
-    assert "unknown board 'centipede99'" in msg and "centipede12, centipede8" in msg
+    assert "unknown board 'centipede99'" in msg and "centipede12, centipede12_fsr, centipede12_xl330, centipede8" in msg
 
 
 def test_override_parses_toml_values_and_is_validated():

@@ -259,7 +259,7 @@ def test_setup_names_the_way_back_for_a_servo_at_status_return_level_0(tmp_path,
 @pytest.mark.slow
 def test_setup_stopped_half_way_finishes_when_run_again(tmp_path, b8, monkeypatch):
     """Ctrl-C after some servos took the new baud: a second run finds them at both rates."""
-    from polypod.boards.servos import AX_BAUD
+    AX_BAUD = 4                        # the AX-12A's baud rate register (e-manual), written here independently
     from polypod.hal.dynamixel_port import DxlPort
     servos = _factory(b8)
     real, baud_writes = DxlPort.write, []

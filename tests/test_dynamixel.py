@@ -425,16 +425,16 @@ def test_round_robin_one_ax_per_tick_and_xl_health_once_a_second(live, emu, boar
 
 @pytest.mark.slow
 def test_xl_positions_by_one_sync_read_when_asked(configured, board, emu):
-    emu.servo(22).present_ticks = 2048 + 91       # body_pitch_2 at +8 deg (held there at activate)
+    emu.servo(22).present_ticks = 2048 + 91       # body_pitch_2 at 91 / 11.378 = +7.998 deg (held at activate)
     j, _, clock = configured(sync_read_xl=True)
     j.activate()
     j.read()
     n0 = len(emu.log)
     present = tick(j, clock)
-    xl_names = [jt.name for jt in board.joints if jt.model != "ax12a"]
+    xl_names = [jt.name for jt in board.joints if jt.model == "2xl430"]
     got = {board.joint_names[k] for k, p in enumerate(present) if p is not None}
     assert got == set(xl_names) | {"leg_yaw_1"}
-    assert math.degrees(present[board.joint_names.index("body_pitch_2")]) == pytest.approx(8.0, abs=1e-9)
+    assert math.degrees(present[board.joint_names.index("body_pitch_2")]) == pytest.approx(91 * 360 / 4096, abs=1e-9)
     kinds = [k for _, _, k, _ in emu.log[n0:]]
     assert kinds.count("sync_read") == 1 and kinds.count("read") == 1
 

@@ -42,7 +42,7 @@ def test_ping_and_info_name_the_servo_and_its_health(bus, capsys):
     rows = {line[:15].strip(): line[15:] for line in capsys.readouterr().out.splitlines()}
     assert rows["model"] == "2XL430-W250 (model 1090), firmware 46"
     assert rows["baud"] == "1000000 bps (register 3), protocol 2.0"
-    assert rows["angle limits"] == "0..4095 ticks = -180.0..+180.0 deg from the centre"
+    assert rows["angle limits"] == "0..4095 ticks = -180.0..+179.9 deg from the centre"   # 2047 / 11.378
     assert rows["position"] == "2048 ticks = +0.0 deg from the centre, torque off"
     assert rows["voltage"].startswith("12.0 V") and rows["health"] == "no error"
     bus.servo(13).hardware_error = 0x20                       # overload

@@ -8,6 +8,7 @@ import math
 import pytest
 
 from polypod.boards import load_board
+from polypod.sim.counts import counts_model
 from polypod.firmware.gait import Gait
 from polypod.hal.interfaces import CONTACT, NO_CONTACT
 from polypod.sim.balance import balance_velocity
@@ -362,26 +363,27 @@ def test_the_same_seed_gives_the_same_run_and_another_seed_another():
 
 
 # ---------------------------------------------------------------- toe sensor
-def test_both_simulators_start_from_one_toe_sensor():
-    from polypod.sim.counts import TOE_SENSOR
+def test_both_simulators_start_from_the_boards_toe_sensor():
     from polypod.sim.physics_params import PhysicsParams
     k, p = KinematicParams(), PhysicsParams()
-    shared = (TOE_SENSOR.suspended_counts, TOE_SENSOR.grounded_counts, TOE_SENSOR.noise_counts)
-    assert (k.suspended_counts, k.grounded_counts, k.count_noise) == shared
-    assert (p.counts_suspended, p.counts_grounded, p.counts_noise) == shared
+    assert (k.suspended_counts, k.grounded_counts, k.count_noise) == (None, None, None)
+    assert (p.counts_suspended, p.counts_grounded, p.counts_noise) == (None, None, None)
+    toe = counts_model(BOARD, 0)                       # the MPR121's: the paper's readings
+    assert (toe.suspended, toe.span, toe.noise, toe.counts_max) == (220.0, 217.0, 1.5, 1023)
+    fsr = counts_model(load_board("centipede12_fsr"), 0, noise=0.0)
+    assert (fsr.level(0.0, 1.0), fsr.level(1.0, 1.0), fsr.noise, fsr.counts_max) == (40.0, 18000.0, 0.0, 32767)
 
 
 def test_counts_fall_with_the_load_from_suspended_to_grounded_and_stay_in_ten_bits():
-    from polypod.sim.counts import COUNTS_MAX, TOE_SENSOR, ToeCounts
-    toe = ToeCounts(TOE_SENSOR.suspended_counts, TOE_SENSOR.grounded_counts, 0.0, seed=0)
+    toe = counts_model(BOARD, 0, noise=0.0)
     levels = [toe.level(0.01 * k, 1.0) for k in range(-20, 151)]         # -0.2 .. 1.5 of the full load
     assert all(a >= b for a, b in zip(levels, levels[1:]))
-    assert levels[0] == levels[20] == TOE_SENSOR.suspended_counts       # no load, or a pull: in the air
-    assert levels[120] == levels[-1] == TOE_SENSOR.grounded_counts      # pressed home at the full load
+    assert levels[0] == levels[20] == 220.0                              # no load, or a pull: in the air
+    assert levels[120] == levels[-1] == 3.0                              # pressed home at the full load
     assert len(set(levels[20:121])) == 101                               # and strictly between
-    wild = ToeCounts(TOE_SENSOR.suspended_counts, TOE_SENSOR.grounded_counts, 1e4, seed=1)
+    wild = counts_model(BOARD, 1, noise=1e4)
     reads = wild.read_all([0.0, 0.5, 2.0] * 300, 1.0)
-    assert min(reads) == 0 and max(reads) == COUNTS_MAX                   # clipped to the chip's range
+    assert min(reads) == 0 and max(reads) == 1023                        # clipped to the chip's 10 bits
 
 
 def test_counts_fall_monotonically_as_a_toe_lowers_onto_the_ground():
@@ -406,7 +408,9 @@ def test_a_lifted_toe_reads_above_any_threshold_a_calibration_would_write(seed):
     readings afterwards (new noise) still read lifted toes above it and standing ones
     below, and so does the boards' default threshold."""
     from polypod.boards import DEFAULT_THRESHOLD_COUNTS
-    from polypod.cli.calibrate import CONTACT_SAMPLES, MIN_SEPARATION_COUNTS, THRESHOLD_FRACTION
+    from polypod.boards.sensors import SENSORS
+    from polypod.cli.calibrate import CONTACT_SAMPLES, THRESHOLD_FRACTION
+    MIN_SEPARATION_COUNTS = SENSORS["mpr121"].min_separation_counts
     sim = KinematicSim(BOARD, seed=seed, params=WORKED)
     legs = range(12)
 

@@ -27,7 +27,6 @@ from polypod.cli.common import add_board_options, argparse_hidden, load, number
 from polypod.hal.dynamixel_scan import (KNOWN_SERVO_WAIT_MS, Found, answer, combos, duplicate_text, duplicates,
                                         find, patient, pings_only_text, recheck, taken)
 
-MIN_SEPARATION_COUNTS = 20  # lifted minimum - standing maximum below this: refused
 # The threshold sits a quarter of the way from the standing reading to the lifted
 # one, as the paper's 50 counts do between "grounded < 5" and "suspended > 200": a
 # toe only brushing the ground reads in between and should not count as contact.
@@ -457,7 +456,7 @@ def _sample(contacts, n: int) -> list[list[int]]:
 def contacts_cmd(args) -> int:
     from polypod.hal.interfaces import MonotonicClock
     from polypod.boards import check_writable
-    from polypod.hal.mpr121 import Mpr121Contacts
+    from polypod.hal.drivers import contacts_class
     board = load(args)
     check_writable(board)
     if args.yes:
@@ -465,7 +464,7 @@ def contacts_cmd(args) -> int:
                                "(the two answers come from stdin)")
     if args.samples < 1:
         raise CalibrationError(f"--samples {args.samples}: give at least 1 reading per state")
-    contacts = Mpr121Contacts(board, MonotonicClock(), emit=lambda *a, **k: None)
+    contacts = contacts_class(board)(board, MonotonicClock(), emit=lambda *a, **k: None)
     contacts.configure()
     prompt = Prompt()
     try:
@@ -480,19 +479,24 @@ def contacts_cmd(args) -> int:
     finally:
         contacts.close()
     thresholds, bad, rows = {}, [], []
+    sensor = board.sensors.model
+    sign = 1 if sensor.contact_below else -1      # MPR121: a pressed toe reads lower; an FSR: higher
     for leg, up, down in zip(board.legs, lifted, standing):
-        where = f"{leg.name} (chip {leg.chip}, electrode {leg.electrode})"
+        where = f"{leg.name} (chip {leg.chip}, {sensor.input_word} {leg.electrode})"
         if not up or not down:
             bad.append(f"{where}: no reading: check the chip's cable")
             continue
-        gap = min(up) - max(down)
-        if gap < MIN_SEPARATION_COUNTS:
+        # the standing reading nearest the lifted ones, and the lifted one nearest the standing
+        near, far = (max(down), min(up)) if sign > 0 else (min(down), max(up))
+        gap = sign * (far - near)
+        if gap < sensor.min_separation_counts:
             bad.append(f"{where}: lifted {min(up)}..{max(up)}, standing {min(down)}..{max(down)} counts do not "
-                       f"separate (need {MIN_SEPARATION_COUNTS}): check its electrode wire and toe")
+                       f"separate (need {sensor.min_separation_counts}): check its {sensor.input_word} wire and toe")
             continue
-        thresholds[leg.name] = max(1, min(1023, round(max(down) + THRESHOLD_FRACTION * gap)))
-        rows.append(f"{leg.name:<4} lifted >= {min(up):>4}  standing <= {max(down):>4}  "
-                    f"threshold {thresholds[leg.name]:>4}")
+        # a quarter of the way from standing to lifted: contact means pressed nearly home
+        thresholds[leg.name] = max(1, min(sensor.counts_max, round(near + sign * THRESHOLD_FRACTION * gap)))
+        rows.append(f"{leg.name:<4} lifted {'>=' if sign > 0 else '<='} {far:>4}  standing "
+                    f"{'<=' if sign > 0 else '>='} {near:>4}  threshold {thresholds[leg.name]:>4}")
     if bad:
         return _nothing_written(bad)
     path = write_calibration(board, thresholds_counts=thresholds, step="contacts")
@@ -697,8 +701,8 @@ def frame(board, ports: dict, contacts, closed: dict | None = None) -> tuple[str
 
 
 def check_cmd(args) -> int:
+    from polypod.hal.drivers import contacts_class
     from polypod.hal.interfaces import HalError, MonotonicClock
-    from polypod.hal.mpr121 import Mpr121Contacts
     board = load(args)
     ports, closed = {}, {}
     for bus in board.buses:
@@ -706,7 +710,7 @@ def check_cmd(args) -> int:
             ports.update(_open_board_ports(replace(board, buses=(bus,))))
         except HalError as e:
             closed[bus.name] = str(e)
-    contacts = Mpr121Contacts(board, MonotonicClock(), emit=lambda *a, **k: None)
+    contacts = contacts_class(board)(board, MonotonicClock(), emit=lambda *a, **k: None)
     try:
         contacts.configure()
     except HalError as e:

@@ -190,11 +190,13 @@ def bus_findings(board, board_arg: str, sysfs_root: str) -> list[Finding]:
 
 # ---------------------------------------------------------------- I2C
 def i2c_findings(board) -> list[Finding]:
+    from polypod.hal.drivers import sensor_module
+    from polypod.hal.i2c_contacts import bus_path, open_bus
     from polypod.hal.interfaces import HalConfigError
-    from polypod.hal.mpr121 import AFE_CONFIG2_RESET, bus_path, open_bus, reset_and_identify
     path = bus_path(board.sensors.i2c_bus)
     n = len(board.sensors.chips)
-    chips = f"the {n} MPR121 chip{'s' if n != 1 else ''} (answer, identity)"
+    product = sensor_module(board).PRODUCT
+    chips = f"the {n} {product} chip{'s' if n != 1 else ''} (answer, identity)"
     if not os.path.exists(path):
         return [fail(f"I2C bus {path} not found",
                      "enable I2C (Raspberry Pi: sudo raspi-config nonint do_i2c 0, or dtparam=i2c_arm=on in "
@@ -212,17 +214,16 @@ def i2c_findings(board) -> list[Finding]:
     try:
         for chip in board.sensors.chips:
             legs = [leg.name for leg in board.legs if leg.chip == chip.name]
-            where = f"MPR121 {chip.name} at 0x{chip.address:02X} (legs {', '.join(legs) or 'none'})"
+            where = f"{product} {chip.name} at 0x{chip.address:02X} (legs {', '.join(legs) or 'none'})"
             try:
-                ident = reset_and_identify(bus, chip.address)
+                found = sensor_module(board).identify(bus, chip.address)
             except OSError:
                 out.append(fail(f"{where} does not answer",
                                 f"check its wiring (SDA, SCL, 3.3 V, GND) and ADDR pin (i2cdetect -y shows what "
                                 f"answers) or sensors.chips.{chip.name}.address in the board"))
                 continue
-            if ident != AFE_CONFIG2_RESET:
-                out.append(fail(f"{where}: register 0x5D reads 0x{ident:02X} after reset, not 0x24",
-                                "another device has this address: change one of them"))
+            if found:
+                out.append(fail(f"{where}: {found}", "another device has this address: change one of them"))
             else:
                 out.append(ok(f"{where} answers"))
     finally:

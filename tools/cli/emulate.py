@@ -1,7 +1,7 @@
 """`polypod emulate --board B`: a virtual robot to try the hardware commands on.
 
 The board's servos (the package's Dynamixel emulator, behind a pseudo-terminal) and
-its MPR121 chips (register-level models, behind a Unix socket standing in for the
+its toe-sensor chips (MPR121 or ADS1115 register-level models, behind a Unix socket standing in for the
 I2C bus), with a copy of the board pointing at both. Runs until stopped (Ctrl-C,
 SIGTERM). `run --hardware`, `doctor`, `calibrate` and `servo` then work against it
 from another shell, through the same drivers as on the robot. Under systemd
@@ -24,7 +24,7 @@ from polypod.cli.sdnotify import Notifier
 
 def register(sub) -> None:
     p = sub.add_parser("emulate", help="a virtual robot (emulated servos and toe sensors) to try commands on",
-                       description="Start the board's servos and MPR121 chips as emulators behind a pseudo-terminal "
+                       description="Start the board's servos and toe-sensor chips as emulators behind a pseudo-terminal "
                                    "and an I2C stand-in, print the option to pass to the other commands, and run "
                                    "until stopped (Ctrl-C).")
     add_board_options(p)
@@ -52,7 +52,7 @@ def emulate(args) -> int:
             chips = ", ".join(f"{c.name} at 0x{c.address:02X}" for c in board.sensors.chips)
             bauds = sorted({b.baud for b in board.buses})
             print(f"polypod emulate: {board.name}, {len(robot.servos)} servos at "
-                  f"{', '.join(str(b) for b in bauds)} bps, MPR121 {chips} (the toes follow the lift motors; "
+                  f"{', '.join(str(b) for b in bauds)} bps, {board.sensors.driver.upper()} {chips} (the toes follow the lift motors; "
                   f"the board copy allows {EMULATED_LATENCY_MS:g} ms a reply and loops at {EMULATED_RATE_HZ:g} Hz)")
             print(f"port:  {robot.port}   (--port for polypod servo and calibrate scan / set-id; on a busy "
                   "machine give scan --timeout-ms 20)")

@@ -60,9 +60,7 @@ def build(args, board):
     """The HAL the options ask for."""
     from polypod.backends import build_hal
     if args.hardware:
-        from polypod.hal.budget import check_rate
-        check_rate(board)
-        return build_hal(board, "hardware")
+        return build_hal(board, "hardware")        # which checks the bus budget first
     from polypod.sim.terrain import make_terrain
     return build_hal(board, args.sim, terrain=make_terrain(terrain_spec(args), seed=args.seed), seed=args.seed,
                      realtime=args.realtime)

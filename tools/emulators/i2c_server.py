@@ -87,6 +87,17 @@ class I2CSocketServer:
                     if not 0 < req["length"] <= 32:
                         return {"errno": errno.EINVAL}
                     return {"data": chip.read_block(req["reg"], req["length"])}
+                if req["op"] == "write_block":
+                    data = req["data"]
+                    if not (isinstance(data, list) and 0 < len(data) <= 32 and all(type(v) is int and 0 <= v <= 255
+                                                                                  for v in data)):
+                        return {"errno": errno.EINVAL}
+                    if hasattr(chip, "write_block"):
+                        chip.write_block(req["reg"], data)
+                    else:
+                        for k, v in enumerate(data):
+                            chip.write(req["reg"] + k, v)
+                    return {}
             except OSError as e:
                 return {"errno": e.errno or errno.EIO}
             return {"errno": errno.EINVAL}

@@ -110,7 +110,8 @@ class MPR121Model:
 
 
 class FakeSMBus:
-    """smbus2.SMBus as far as the driver uses it, over MPR121Model objects by address."""
+    """smbus2.SMBus as far as the drivers use it, over chip models by address (MPR121Model,
+    ADS1115Model)."""
 
     def __init__(self, models: dict[int, MPR121Model], bus=1):
         self.models = models
@@ -151,6 +152,9 @@ class FakeSMBus:
         if len(data) > 32:
             raise ValueError("Data length cannot exceed 32 bytes")
         chip = self._chip(i2c_addr)
+        if hasattr(chip, "write_block"):          # a chip of 16-bit registers (ADS1115)
+            chip.write_block(register, list(data))
+            return
         for k, v in enumerate(data):
             chip.write(register + k, v)
 

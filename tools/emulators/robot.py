@@ -1,10 +1,13 @@
 """A virtual robot: one emulated servo per board joint behind a pseudo-terminal and one
-MPR121 model per board chip behind a Unix socket, with a copy of the board pointing
-at both. What `polypod emulate` runs; the tests use it too.
+toe-sensor chip model per board chip (MPR121 or ADS1115, as the board's sensors.driver
+says) behind a Unix socket, with a copy of the board pointing at both. What `polypod
+emulate` runs; the tests use it too.
 
-The toes respond as the robot's would. A toe on the ground reads GROUNDED_COUNTS, in
-the air SUSPENDED_COUNTS (its untouched baseline: the filtered data drops as the toe
-is pressed), with the chip's noise on every reading. A leg is in the air while its
+The toes respond as the robot's would. An MPR121 toe on the ground reads
+GROUNDED_COUNTS, in the air SUSPENDED_COUNTS (its untouched baseline: the filtered data
+drops as the toe is pressed); an FSR toe's divider gives the ADS1115 FSR_LOADED_V on
+the ground and FSR_UNLOADED_V in the air; each with the chip's noise on every
+reading. A leg is in the air while its
 module's lift servo holds it up: the cable drum lifts the left leg turning positive
 and the right leg turning negative (firmware/CONVENTIONS.md), and the toe unloads
 linearly over the drum's first LIFT_CLEAR_DEG, so a walk on the emulator senses the
@@ -21,6 +24,7 @@ from pathlib import Path
 
 from polypod.emulators.dynamixel_emulator import DynamixelEmulator, servos_for_board
 from polypod.emulators.i2c_server import I2CSocketServer
+from polypod.emulators.ads1115_model import ADS1115Model
 from polypod.emulators.mpr121_model import MPR121Model
 
 # The toe sensor's figures: the paper's robot reads above 200 counts suspended and
@@ -30,6 +34,12 @@ from polypod.emulators.mpr121_model import MPR121Model
 SUSPENDED_COUNTS = 220   # a toe in the air: the electrode's untouched baseline
 GROUNDED_COUNTS = 3      # a toe carrying its share of the robot, pressed home
 NOISE_COUNTS = 1.5       # ASSUMPTION (the simulators'): filtered-data noise, 1 sigma
+# An FSR toe (Interlink FSR 402) from 3.3 V to the ADC input, 10 kOhm from there to GND:
+# unloaded the FSR is above 1 MOhm, carrying its share of the robot (about 1-2 N) a few
+# kOhm (docs/hardware.md, "FSR toes through an ADS1115").
+FSR_UNLOADED_V = 0.005   # ASSUMPTION: 3.3 V x 10 k / (10 k + 6 MOhm)
+FSR_LOADED_V = 2.25      # ASSUMPTION: 3.3 V x 10 k / (10 k + 4.7 k)
+FSR_NOISE_V = 0.001      # ASSUMPTION: divider and ADC noise, 1 sigma
 LIFT_CLEAR_DEG = 10.0    # ASSUMPTION: drum angle at which a lifted leg's toe leaves the ground
 # The emulator answers from a Python thread of another process on a shared machine,
 # so a reply can be late by a scheduling slice: the copy of the board allows 5 ms a
@@ -83,8 +93,9 @@ class VirtualRobot:
         self.directory = Path(directory)
         self.held = False
         self.servos = servos_for_board(board)
-        self.chips = {c.address: MPR121Model(c.address, NOISE_COUNTS, seed + k)
-                      for k, c in enumerate(board.sensors.chips)}
+        self.fsr = board.sensors.driver == "ads1115"
+        self.chips = {c.address: ADS1115Model(c.address, FSR_NOISE_V, seed + k) if self.fsr else
+                      MPR121Model(c.address, NOISE_COUNTS, seed + k) for k, c in enumerate(board.sensors.chips)}
         self.emulator = DynamixelEmulator(self.servos)
         self.server = None
         self.board_path = self.directory / Path(board.path).name
@@ -123,10 +134,11 @@ class VirtualRobot:
     def calibration_text(self) -> str:
         """What `calibrate zero` and `contacts` would find on this robot: every horn exactly
         centred (offset 0), every toe's threshold between the two readings."""
-        from polypod.boards import DEFAULT_THRESHOLD_COUNTS, format_calibration
+        from polypod.boards import format_calibration
+        sensor = self.board.sensors.model
         return format_calibration({j.name: 0.0 for j in self.board.joints},
-                                  {leg.name: DEFAULT_THRESHOLD_COUNTS for leg in self.board.legs},
-                                  {"board": self.board.name, "tool": "polypod emulate"})
+                                  {leg.name: sensor.default_threshold_counts for leg in self.board.legs},
+                                  {"board": self.board.name, "tool": "polypod emulate"}, sensor.contact_below)
 
     @property
     def port(self) -> str:
@@ -138,4 +150,7 @@ class VirtualRobot:
             for chip, electrode, servo, side, orientation in self._legs:
                 angle_deg = orientation * (servo.present_ticks - servo.centre_ticks) / servo.spec.ticks_per_deg
                 up = 1.0 if self.held else min(1.0, max(0.0, side * angle_deg / LIFT_CLEAR_DEG))
-                chip.set_filtered(electrode, round(GROUNDED_COUNTS + up * (SUSPENDED_COUNTS - GROUNDED_COUNTS)))
+                if self.fsr:
+                    chip.set_input_v(electrode, FSR_LOADED_V + up * (FSR_UNLOADED_V - FSR_LOADED_V))
+                else:
+                    chip.set_filtered(electrode, round(GROUNDED_COUNTS + up * (SUSPENDED_COUNTS - GROUNDED_COUNTS)))

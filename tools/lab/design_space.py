@@ -27,8 +27,7 @@ from pathlib import Path
 SPACE_PATH = Path(__file__).resolve().parent / "design_space.toml"
 KINDS = ("board", "physics", "counts")
 # the full-load field and suspended-counts field of each simulator's parameters
-_TOE = {"physics": ("toe_full_load_frac", "counts_suspended"),
-        "kinematic": ("toe_full_load_fraction", "suspended_counts")}
+_TOE_FULL_LOAD = {"physics": "toe_full_load_frac", "kinematic": "toe_full_load_fraction"}
 
 
 class DesignSpaceError(ValueError):
@@ -206,10 +205,11 @@ def landings(space: Space, robot: dict[str, float], sim: str) -> tuple[tuple[str
                 changes[field] = v
     counts = [p for p in space.params if p.kind == "counts"]
     if counts:
+        from polypod.boards import load_board
         from polypod.lab.trials import sim_params_class
-        full, susp = _TOE[sim]
+        full = _TOE_FULL_LOAD[sim]
         base = sim_params_class(sim)()
-        s = getattr(base, susp)
+        s = load_board(space.board).sensors.model.unloaded_counts     # a toe in the air
         t, t0 = robot.get(counts[0].name, counts[0].default), counts[0].default
         changes[full] = _fmt(changes.get(full, getattr(base, full)) * (s - t) / (s - t0))
     return tuple(over), tuple(sorted(changes.items()))

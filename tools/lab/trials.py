@@ -132,10 +132,8 @@ def walk_on_robot(t: Trial, log):
     from polypod.backends import build_hal
     from polypod.firmware.controllers import make_controller
     from polypod.firmware.runtime import Firmware, Hooks
-    from polypod.hal.budget import check_rate
 
     board = boards.load_board(t.board, t.overrides)
-    check_rate(board)
     fw = Firmware(board, build_hal(board, "hardware"), make_controller(board, t.controller), log=log,
                   hooks=Hooks(stop_on_tracking=True))
     signals = (signal.SIGINT, signal.SIGTERM) if threading.current_thread() is threading.main_thread() else ()
