@@ -344,18 +344,6 @@ class KinematicPainter:
         pass
 
 
-def add_options(p) -> None:
-    """`polypod run`'s video options."""
-    p.add_argument("--video", default=None, metavar="FILE",
-                   help="simulators: render the walk to a video (e.g. walk.mp4)")
-    p.add_argument("--snapshot", default=None, metavar="PNG",
-                   help="simulators: one frame, at the end of the last cycle")
-    from polypod.cli.common import number
-    p.add_argument("--video-fps", type=number(1, 240), default=30.0,
-                   help="frames per simulated second, 1..240 (default 30)")
-    p.add_argument("--video-size", default="640x360", help="WIDTHxHEIGHT in pixels, even (default 640x360)")
-
-
 def prepare(args) -> None:
     """Before the simulator exists: check the options and pick the offscreen GL
     (MuJoCo reads MUJOCO_GL when it is imported)."""

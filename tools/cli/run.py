@@ -38,8 +38,13 @@ def register(sub) -> None:
     p.add_argument("--stall", choices=("stop", "count"), default="stop",
                    help="a joint jammed off its path: stop safely (default, always on hardware) or, in a "
                         "simulator, count it and walk on as the experiments do")
-    from polypod import video
-    video.add_options(p)
+    p.add_argument("--video", default=None, metavar="FILE",
+                   help="simulators: render the walk to a video (e.g. walk.mp4)")
+    p.add_argument("--snapshot", default=None, metavar="PNG",
+                   help="simulators: one frame, at the end of the last cycle")
+    p.add_argument("--video-fps", type=number(1, 240), default=30.0,
+                   help="frames per simulated second, 1..240 (default 30)")
+    p.add_argument("--video-size", default="640x360", help="WIDTHxHEIGHT in pixels, even (default 640x360)")
     p.add_argument("--live-socket", default=None, metavar="PATH",
                    help="Unix socket the live state is served on, for `polypod live` (default: the service's "
                         "/run/polypod/live.sock under systemd, else $XDG_RUNTIME_DIR/polypod/live.sock or "
