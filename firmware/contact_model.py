@@ -99,20 +99,20 @@ class ContactModel:
         if samples < 1:
             raise ValueError("samples must be >= 1")
         geo, g = board.geometry, Gait(board)
-        n = g.modules
         self.p_1 = p_1
         self.d_l, self.h_l = geo.d_l_m, geo.h_l_m
         phi = stance_phases_rad(g.duty_factor, samples)                       # each leg's own phase
-        # tau_b - lag of module k at a leg's own contact phase phi: left phi + coord,
-        # right phi - pi + coord (its phase runs pi ahead) [R2]
-        side = np.repeat([0.0, math.pi], n)[:, None]
-        unit_pitch = np.cos(2.0 * (phi[None, :] + g.coordination_rad - side) + g.vertical_phase_rad)  # theta_v / A_v
-        theta_leg = g.leg_amplitude_rad * np.cos(phi / (2.0 * g.duty_factor))            # stance branch of leg_angle
+        # the gait's law at the times each leg is at phi: tau_b - lag_k = phi + coord for a
+        # left leg, phi - pi + coord for a right one (its phase runs pi ahead) [R2]
+        lags = np.asarray(g.lags_rad)[None, :]
+        left = g.grid((phi[:, None] + g.coordination_rad + lags) / g.omega_rad_s, 1.0)
+        right = g.grid((phi[:, None] - math.pi + g.coordination_rad + lags) / g.omega_rad_s, 1.0)
+        unit_pitch = np.concatenate([left.body_pitch_rad.T, right.body_pitch_rad.T])     # theta_v / A_v, (2N, S)
+        theta_leg = np.concatenate([left.leg_yaw_rad.T, right.right_leg_rad.T])          # in stance, (2N, S)
         reach = geo.h_l1_m + geo.h_l2_m
         d_s = reach * (math.sin(g.leg_amplitude_rad) - np.sin(theta_leg))          # [R3]
         ratio = np.minimum(d_s / geo.h_l2_m, 1.0)
         dh = geo.h_l2_m * (1.0 - np.sqrt(1.0 - ratio * ratio))          # cos(asin(x)) = sqrt(1 - x^2)
-        dh = np.broadcast_to(dh, unit_pitch.shape)
         # Every leg sees the same profile (the doubled wave cancels the lags), but pool
         # through unique so the mean stays exact for any gait: grid cost / 2N.
         pairs = np.round(np.stack([unit_pitch.ravel(), dh.ravel()], axis=1), 12)

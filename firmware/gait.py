@@ -10,6 +10,8 @@ Equations and sign conventions: `CONVENTIONS.md` beside this file ("Gait", "Sign
 
 with tau_b = 2 pi t / period and tau_c = tau_b - (xi / N + 1/2) pi. Plain arithmetic:
 for a handful of modules it beats numpy per tick (measured by `polypod bench`).
+`Gait.grid` is the same law over a grid of times and modules (numpy), the one the
+paper's models and the bench use: a test holds it equal to `sample` at random times.
 """
 from __future__ import annotations
 
@@ -80,6 +82,32 @@ class Gait:
             # one cable motor: it can lift one leg of the pair, never both
             out[j + 3] = self.lift_rad if swing_l and not swing_r else (-self.lift_rad if swing_r and not swing_l else 0.0)
 
+    def grid(self, t_s, a_v_rad: float = 0.0) -> "GaitGrid":
+        """The law over times x modules: `t_s` broadcasts against the module axis (last,
+        N long): t[:, None] for one time axis, or an (..., N) array of each module's own
+        times. Every field is (..., N); the right legs' angle is positive toward the head."""
+        import numpy as np
+        t = np.asarray(t_s, dtype=float)
+        tau_b = self.omega_rad_s * t
+        rel = tau_b - np.asarray(self.lags_rad)                    # tau_b - lag_i
+        ph_l = np.mod(rel - self.coordination_rad, TWO_PI)
+        ph_l = np.where(ph_l >= TWO_PI, 0.0, ph_l)
+        ph_r = np.where(ph_l < math.pi, ph_l + math.pi, ph_l - math.pi)
+        d = self.duty_factor
+        stance_l, stance_r = ph_l < TWO_PI * d, ph_r < TWO_PI * d
+        if self.lift_lead_rad:
+            swing_l = np.mod(ph_l + self.lift_lead_rad, TWO_PI) >= TWO_PI * d
+            swing_r = np.mod(ph_r + self.lift_lead_rad, TWO_PI) >= TWO_PI * d
+        else:
+            swing_l, swing_r = ~stance_l, ~stance_r
+        lift = np.where(swing_l & ~swing_r, self.lift_rad, np.where(swing_r & ~swing_l, -self.lift_rad, 0.0))
+        return GaitGrid(phase_l_rad=ph_l, phase_r_rad=ph_r,
+                        body_yaw_rad=self.body_amplitude_rad * np.cos(rel),
+                        body_pitch_rad=a_v_rad * np.cos(2.0 * rel + self.vertical_phase_rad),
+                        leg_yaw_rad=_leg_angle_np(ph_l, d, self.leg_amplitude_rad),
+                        right_leg_rad=_leg_angle_np(ph_r, d, self.leg_amplitude_rad),
+                        leg_lift_rad=lift, stance_l=stance_l, stance_r=stance_r)
+
     def targets(self, t_s: float, a_v_rad: float) -> tuple[list[float], list[bool]]:
         out, stance = [0.0] * (4 * self.modules), [False] * (2 * self.modules)
         self.sample(t_s, a_v_rad, out, stance)
@@ -89,6 +117,38 @@ class Gait:
         """theta_leg,r = theta_leg,l(tau_c + pi) of module 1..N (positive toward the head)."""
         ph = (self.omega_rad_s * t_s - self.coordination_rad - self.lags_rad[module - 1] + math.pi) % TWO_PI
         return leg_angle(ph, self.duty_factor, self.leg_amplitude_rad)
+
+
+@dataclass(frozen=True)
+class GaitGrid:
+    """`Gait.grid`: every field an array over (..., modules)."""
+    phase_l_rad: object        # each left leg's contact phase, [0, 2 pi): stance below 2 pi D
+    phase_r_rad: object        # the right leg's: pi ahead
+    body_yaw_rad: object
+    body_pitch_rad: object
+    leg_yaw_rad: object        # the shoulder joint: theta_leg,l
+    right_leg_rad: object      # theta_leg,r, positive toward the head (= -leg_yaw at D = 0.5)
+    leg_lift_rad: object
+    stance_l: object
+    stance_r: object
+
+    def joints(self):
+        """The 4N joint targets in board joint order, (..., 4N)."""
+        import numpy as np
+        return np.stack([self.body_yaw_rad, self.body_pitch_rad, self.leg_yaw_rad, self.leg_lift_rad],
+                        axis=-1).reshape(*self.leg_yaw_rad.shape[:-1], -1)
+
+    def stance(self):
+        """Ideal stance of the 2N legs, L1..LN then R1..RN, (..., 2N)."""
+        import numpy as np
+        return np.concatenate([self.stance_l, self.stance_r], axis=-1)
+
+
+def _leg_angle_np(phase_rad, duty: float, amplitude_rad: float):
+    """`leg_angle` on arrays of contact phase in [0, 2 pi)."""
+    import numpy as np
+    return np.where(phase_rad < TWO_PI * duty, amplitude_rad * np.cos(phase_rad / (2.0 * duty)),
+                    -amplitude_rad * np.cos((phase_rad - TWO_PI * duty) / (2.0 * (1.0 - duty))))
 
 
 @dataclass

@@ -36,11 +36,29 @@ def test_erfc_matches_math_erfc_to_its_stated_accuracy():
     assert np.max(np.abs(contact_model.erfc(x) - ref) / ref) < 1.2e-7
 
 
-def test_vectorised_leg_angle_is_the_gait_one(board):
-    g = board.gait
-    ph = np.linspace(0.0, 2 * math.pi, 97, endpoint=False)
+def test_the_gait_grid_is_the_gait_at_random_times_on_every_board():
+    """One gait law: the grid the models and the bench use is `Gait.sample`, joint for joint."""
+    from polypod.firmware.gait import Gait
+    rng = np.random.default_rng(7)
+    variants = [("centipede12", []), ("centipede8", []), ("centipede12", ["gait.lift_lead_s=0.4", "gait.xi=1.5"]),
+                ("centipede12", ["gait.vertical_phase_deg=40", "gait.period_s=3.5"])]
+    for name, overrides in variants:
+        g = Gait(boards.load_board(name, overrides))
+        t = rng.uniform(-20.0, 200.0, 200)
+        a_v = float(rng.uniform(0.0, 0.8))
+        law = g.grid(t[:, None], a_v)
+        joints, stance = law.joints(), law.stance()
+        for k, tk in enumerate(t):
+            want, want_stance = g.targets(float(tk), a_v)
+            assert np.allclose(joints[k], want, atol=1e-12), (name, overrides, tk)
+            assert list(stance[k]) == want_stance, (name, overrides, tk)
+            assert np.allclose(law.right_leg_rad[k], [g.right_leg_angle(float(tk), i + 1)
+                                                      for i in range(g.modules)], atol=1e-12)
+    ph = np.linspace(0.0, 2 * math.pi, 97, endpoint=False)              # the leg law itself, phase by phase
+    g = Gait(boards.load_board("centipede12"))
     want = [leg_angle(p, g.duty_factor, g.leg_amplitude_rad) for p in ph]
-    assert np.allclose(speed_model.leg_angle_np(ph, g.duty_factor, g.leg_amplitude_rad), want, atol=1e-15)
+    t = (ph + g.coordination_rad) / g.omega_rad_s                     # module 1's left leg at those phases
+    assert np.allclose(g.grid(t[:, None]).leg_yaw_rad[:, 0], want, atol=1e-12)
 
 
 # ---------------------------------------------------------------- Model 2

@@ -103,25 +103,21 @@ def recording_cost(board, rounds: int = 2, cycles: int = 10) -> dict[str, tuple[
 
 
 def gait_plain_vs_numpy(board, ticks: int = 20000) -> tuple[float, float]:
-    """us per gait sample: the shipped plain-Python Gait.sample vs the same equations in numpy."""
+    """us per gait sample: the shipped plain-Python Gait.sample vs the same law in numpy
+    (Gait.grid, one time a call, as a tick would ask it)."""
     import numpy as np
-    from polypod.firmware.gait import Gait, coordination_offset_rad
+    from polypod.firmware.gait import Gait
     g = Gait(board)
     out, st = [0.0] * (4 * g.modules), [False] * (2 * g.modules)
     t0 = time.perf_counter()
     for k in range(ticks):
         g.sample(k * 0.01, 0.3, out, st)
     plain = (time.perf_counter() - t0) / ticks * 1e6
-    lags = np.array(g.lags_rad)
-    coord, d, two_pi = coordination_offset_rad(board.gait.xi, g.modules), g.duty_factor, 2 * math.pi
     t0 = time.perf_counter()
     for k in range(ticks):
-        tb = g.omega_rad_s * k * 0.01
-        ph = np.mod(tb - coord - lags, two_pi)
-        stance = ph < two_pi * d
-        leg = np.where(stance, g.leg_amplitude_rad * np.cos(ph / (2 * d)), -g.leg_amplitude_rad * np.cos((ph - two_pi * d) / (2 * (1 - d))))
-        np.stack([g.body_amplitude_rad * np.cos(tb - lags), 0.3 * np.cos(2 * (tb - lags)), leg,
-                  np.where(stance, -g.lift_rad, g.lift_rad)], axis=1).ravel().tolist()
+        law = g.grid(np.full((1, 1), k * 0.01), 0.3)
+        law.joints().ravel().tolist()
+        law.stance().ravel().tolist()
     vec = (time.perf_counter() - t0) / ticks * 1e6
     return plain, vec
 

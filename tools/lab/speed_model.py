@@ -49,13 +49,6 @@ from polypod.firmware.gait import Gait
 PAPER_FIT_SLOPE = 1.065        # v / v_open ~= 1.065 (F'/(mu F_w) + 1), printed fit
 
 
-def leg_angle_np(phase_rad, duty: float, amplitude_rad: float) -> np.ndarray:
-    """polypod.firmware.gait.leg_angle on arrays of contact phase in [0, 2 pi)."""
-    ph = np.asarray(phase_rad, dtype=float)
-    return np.where(ph < TWO_PI * duty, amplitude_rad * np.cos(ph / (2.0 * duty)),
-                    -amplitude_rad * np.cos((ph - TWO_PI * duty) / (2.0 * (1.0 - duty))))
-
-
 # ---------------------------------------------------------------- Model 1
 def _distribution(beta_rad, pr) -> tuple[np.ndarray, np.ndarray]:
     beta = np.atleast_1d(np.asarray(beta_rad, dtype=float))
@@ -152,22 +145,18 @@ def flat_ground(board, samples_per_cycle: int = 720) -> FlatGround:
     """Ideal toe trajectories on flat ground in the steady state [R10]."""
     g, geo = Gait(board), board.geometry
     period = g.period_s
-    tau_b = TWO_PI * np.arange(samples_per_cycle + 1) / samples_per_cycle
-    lags = np.asarray(g.lags_rad)
-    rel = tau_b[:, None] - lags[None, :]                         # (T+1, N)
-    yaw_joint = g.body_amplitude_rad * np.cos(rel)
+    law = g.grid(period * np.arange(samples_per_cycle + 1)[:, None] / samples_per_cycle)   # (T+1, N)
+    yaw_joint = law.body_yaw_rad
     # joint 1 turns module 1 against the head only: a common rotation the mean heading removes
     psi = np.cumsum(yaw_joint, axis=1)
     fwd = np.stack([-np.sin(psi), np.cos(psi)], axis=-1)        # module forward (x right, y forward)
     left = np.stack([-np.cos(psi), -np.sin(psi)], axis=-1)
     s = geo.segment_length_m
-    joint = np.concatenate([np.zeros((len(tau_b), 1, 2)), -s * np.cumsum(fwd, axis=1)[:, :-1]], axis=1)
+    joint = np.concatenate([np.zeros((len(psi), 1, 2)), -s * np.cumsum(fwd, axis=1)[:, :-1]], axis=1)
     centre = joint - 0.5 * s * fwd
     pivot = joint - geo.d_l_m * fwd
-    ph_l = np.mod(rel - g.coordination_rad, TWO_PI)
-    ph_r = np.mod(ph_l + math.pi, TWO_PI)
-    th_l = leg_angle_np(ph_l, g.duty_factor, g.leg_amplitude_rad)[..., None]
-    th_r = leg_angle_np(ph_r, g.duty_factor, g.leg_amplitude_rad)[..., None]      # positive toward the head
+    th_l = law.leg_yaw_rad[..., None]
+    th_r = law.right_leg_rad[..., None]                          # positive toward the head
     reach, lat = geo.h_l1_m + geo.h_l2_m, geo.leg_pivot_lateral_m
     toe_l = pivot + lat * left + reach * (np.cos(th_l) * left + np.sin(th_l) * fwd)
     toe_r = pivot - lat * left + reach * (-np.cos(th_r) * left + np.sin(th_r) * fwd)
@@ -179,7 +168,7 @@ def flat_ground(board, samples_per_cycle: int = 720) -> FlatGround:
     x = c * rel_xy[..., 0] - sn * rel_xy[..., 1]
     y = sn * rel_xy[..., 0] + c * rel_xy[..., 1]
     toe_body = np.stack([x, y], axis=-1)
-    stance = np.concatenate([ph_l, ph_r], axis=1) < TWO_PI * g.duty_factor
+    stance = law.stance()
     dt = period / samples_per_cycle
     step = np.diff(toe_body, axis=0) / dt                        # body-frame toe velocity
     step_stance = stance[:-1] & stance[1:]
