@@ -79,6 +79,7 @@ def i2c_transactions(board, timing) -> list[tuple]:
 class _Chip(ChipState):
     inputs: tuple[int, ...] = ()       # the inputs in use, in the order they are converted
     next: int = 0                      # index into inputs of the conversion under way
+    ready_s: float = 0.0               # when it is done (on the HAL's clock)
 
 
 class Ads1115Contacts(I2CContacts):
@@ -91,7 +92,7 @@ class Ads1115Contacts(I2CContacts):
         super().__init__(board, clock, emit)
         self.full_scale_v = self.settings["full_scale_v"]
         self.data_rate_sps = self.settings["data_rate_sps"]
-        conversion_s = CONVERSION_MARGIN / self.data_rate_sps
+        self.conversion_s = conversion_s = CONVERSION_MARGIN / self.data_rate_sps
         if conversion_s > board.loop.period_s:
             fast = [r for r in ADS1115_DATA_RATES_SPS if CONVERSION_MARGIN / r <= board.loop.period_s]
             raise HalConfigError(f"{board.path}: sensors.data_rate_sps: a conversion at {self.data_rate_sps} SPS "
@@ -104,6 +105,7 @@ class Ads1115Contacts(I2CContacts):
     def _start(self, chip: _Chip) -> None:
         word = config_word(chip.inputs[chip.next], self.full_scale_v, self.data_rate_sps)
         self.io(self.bus.write_i2c_block_data, chip.address, REG_CONFIG, [word >> 8, word & 0xFF])
+        chip.ready_s = self.clock.now_s() + self.conversion_s
 
     def configure_chip(self, chip: _Chip) -> None:
         try:
@@ -119,7 +121,13 @@ class Ads1115Contacts(I2CContacts):
         except OSError as e:
             raise HalConfigError(f"{self.where(chip)}: configuration failed ({e}): check its wiring") from None
 
+    @property
+    def reads_per_refresh(self) -> int:
+        return max(len(c.inputs) for c in self.chips) if self.chips else 1
+
     def read_chip(self, chip: _Chip) -> dict[int, int]:
+        if self.clock.now_s() < chip.ready_s:
+            return {}          # asked sooner than a loop period after the last (calibrate): nothing new yet
         value = _word(self.io(self.bus.read_i2c_block_data, chip.address, REG_CONVERSION, 2))
         value -= (value & 0x8000) << 1                  # two's complement
         done = chip.inputs[chip.next]

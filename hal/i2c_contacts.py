@@ -124,6 +124,11 @@ class I2CContacts(ABC):
 
     reset_check = True       # False: a chip that is configured anew every tick needs no check
 
+    @property
+    def reads_per_refresh(self) -> int:
+        """Reads until every leg has a fresh reading (1: a chip reads all its inputs at once)."""
+        return 1
+
     # ---------------------------------------------------------- lifecycle
     def configure(self) -> None:
         self.bus = open_bus(self.board.sensors.i2c_bus)

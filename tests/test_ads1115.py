@@ -45,7 +45,8 @@ def contacts(board, clock=None):
 
 
 def tick(c, t, dt=0.01):
-    t.t += dt              # one loop period: every conversion started has finished
+    t.t += dt              # one loop period, on the chips' clock and the HAL's: every
+    c.clock.t += dt        # conversion started has finished
     return c.read()
 
 
@@ -137,7 +138,7 @@ def test_an_unplugged_chip_is_unknown_then_a_fault_past_its_budget(fsr_board, ch
     models[0x4A].unplugged = True
     r = tick(c, t)
     assert r.states[fsr_board.leg_names.index("R3")] == UNKNOWN and r.sensor_fault is None
-    clock.t += 0.6                                           # past the 0.5 s budget
+    clock.t += 0.6                                           # past the 0.5 s budget (the HAL's clock)
     r = tick(c, t)
     assert r.sensor_fault and "ADS1115 c" in r.sensor_fault and ev.kinds("sensor_fault")
 
@@ -185,6 +186,15 @@ def test_thresholds_take_the_sensors_range(write_board):
         boards.load_board(str(path))
     assert "thresholds_counts.L2" in str(e.value) and "1..32767" in str(e.value)
     assert boards.load_board("centipede12_fsr").legs[0].threshold_counts == 4000      # the sensor's default
+
+
+def test_a_read_sooner_than_a_conversion_brings_nothing_new(fsr_board, chips):
+    models, t = chips
+    c, _ = contacts(fsr_board)
+    c.configure()
+    r = c.read()                                             # at once: AIN0 is still converting
+    assert set(r.counts) == {None} and models[0x48].conversions == [0b100]
+    assert c.reads_per_refresh == 4                          # four inputs a chip, one a read
 
 
 def test_an_i2c_error_is_retried_once(fsr_board, chips):

@@ -441,15 +441,21 @@ def _open_board_ports(board) -> dict:
 
 # ---------------------------------------------------------------- contacts
 def _sample(contacts, n: int) -> list[list[int]]:
-    """n readings per leg (None where the chip did not answer)."""
+    """n fresh readings per leg (none where the chip did not answer). A chip that reads its
+    inputs in turn holds the others' last readings: those from before the prompt are
+    read out first, and each of the n readings takes one turn of every input."""
     out = [[] for _ in contacts.board.legs]
-    for k in range(n):
+    turn = contacts.reads_per_refresh
+    for _ in range(turn):
+        contacts.read()
+        time.sleep(0.005)
+    for k in range(n * turn):
         reading = contacts.read()
         for i, c in enumerate(reading.counts):
             if c is not None:
                 out[i].append(c)
-        if k + 1 < n:
-            time.sleep(0.005)  # a fresh conversion (the chip samples every 1 ms)
+        if k + 1 < n * turn:
+            time.sleep(0.005)  # a fresh conversion (an MPR121 samples every 1 ms, an ADS1115 in 1.2 ms)
     return out
 
 
