@@ -217,8 +217,9 @@ def test_dump_names_every_item_with_its_raw_value_and_units(bus, capsys):
     assert list(rows) == list(MODELS["ax12a"].items)                        # every item, in address order
     assert rows["present_voltage"] == (42, "RAM", "R", 120, "12 V")
     assert rows["return_delay_time"] == (5, "EEPROM", "RW", 250, "500 us")
-    assert rows["baud_rate"] == (4, "EEPROM", "RW", 1, "1000000 bps")
-    assert rows["cw_angle_limit"] == (6, "EEPROM", "RW", 359, "-44.9 deg from the centre")   # -153 / 3.41
+    assert rows["baud_rate"] == (4, "EEPROM", "RW", 1, "1000000 bps")                 # the factory's: no note
+    assert rows["ccw_angle_limit"][4] == "+149.9 deg from the centre"      # 511 / 3.41, at the factory 1023
+    assert rows["cw_angle_limit"] == (6, "EEPROM", "RW", 359, "-44.9 deg from the centre  [factory 0]")  # -153 / 3.41
     assert rows["present_speed"] == (38, "RAM", "R", 1124, "-11.1 rpm")                       # 100 x 0.111
     assert rows["status_return_level"][3:] == (2, "every instruction")
     assert rows["alarm_led"][3:] == (0x24, "overheat, overload")
@@ -229,7 +230,7 @@ def test_dump_names_every_item_with_its_raw_value_and_units(bus, capsys):
     assert bus.count("read") - reads == 2                      # EEPROM by one read, RAM by another
     rows = dump_rows(capsys.readouterr().out)
     assert list(rows) == list(MODELS["2xl430"].items)
-    assert rows["homing_offset"] == (20, "EEPROM", "RW", 2**32 - 100, "-8.8 deg")           # -100 x 0.088
+    assert rows["homing_offset"] == (20, "EEPROM", "RW", 2**32 - 100, "-8.8 deg  [factory 0]")  # -100 x 0.088
     assert rows["present_load"] == (126, "RAM", "R", 2**16 - 50, "-5 %")
     assert rows["operating_mode"][3:] == (3, "position") and rows["goal_position"][4] == "+0.0 deg from the centre"
     assert rows["shutdown"][3:] == (0x34, "overload, overheat, electrical shock")

@@ -217,16 +217,20 @@ def info_cmd(servo: Servo, args) -> int:
 
 
 def dump_cmd(servo: Servo, args) -> int:
-    """Every item of the control table: EEPROM by one read, RAM by another."""
+    """Every item of the control table: EEPROM by one read, RAM by another; an item the
+    catalogue knows the factory value of says it where it differs, as Dynamixel Wizard does."""
     raw = {}
     for area in (True, False):
         items = [it for it in servo.table.values() if it.eeprom == area]
         raw.update(zip((it.name for it in items), servo.read_raw(items)))
+    factory = servo.model.defaults
     print(f"{servo.where()}: control table")
     print(f"{'addr':>4}  {'item':<24} {'area':<6} {'access':<6} {'raw':>10}  value")
     for it in servo.table.values():
+        value = decode(it, raw[it.name])
+        note = f"  [factory {factory[it.name]}]" if it.name in factory and factory[it.name] != value else ""
         print(f"{it.addr:>4}  {it.name:<24} {'EEPROM' if it.eeprom else 'RAM':<6} {'RW' if it.writable else 'R':<6} "
-              f"{raw[it.name]:>10}  {servo.meaning(it, decode(it, raw[it.name]))}".rstrip())
+              f"{raw[it.name]:>10}  {servo.meaning(it, value)}{note}".rstrip())
     return 0
 
 
