@@ -6,11 +6,24 @@ first deadline still ahead). Lateness (how long after its deadline a tick starts
 the wall clock, as the clock's `sleep_until` reports it; none on a virtual clock, where
 it could never be anything but 0) and compute time are kept per statistics window (a
 gait cycle) for telemetry.
+
+On the wall clock the loop also knows, tick by tick, whether it keeps its rate now
+(`losing_rate`): a device that blocks it (a hanging I2C bus, a USB adapter that stops
+answering) makes ticks cover many periods, and a loop that walks on at a fraction of
+its rate walks the gait wrong. The firmware stops safely on it, and feeds the
+supervisor's watchdog only while the rate is kept.
 """
 from __future__ import annotations
 
 import math
 import time
+from collections import deque
+
+
+class RateFault(RuntimeError):
+    """The loop cannot keep its rate (a device blocking it): a safe stop. `source` "loop"."""
+
+    source = "loop"
 
 
 def percentile(sorted_values: list[float], q: float) -> float:
@@ -21,9 +34,11 @@ def percentile(sorted_values: list[float], q: float) -> float:
 
 
 class FixedRate:
-    def __init__(self, clock, period_s: float):
+    def __init__(self, clock, period_s: float, window_s: float = 2.0):
+        """`window_s`: how far back `losing_rate` looks."""
         self.clock = clock
         self.period_s = period_s
+        self._window = max(1, round(window_s / period_s))    # in deadlines
         self.t0 = 0.0
         self.k = 0
         self.ticks = 0
@@ -36,6 +51,10 @@ class FixedRate:
         self._window_missed = 0
         self._window_overruns = 0
         self.late_s: float | None = None   # the running tick's lateness (None on a virtual clock)
+        self._recent: deque = deque()      # (deadlines covered, of them missed) of the last ticks
+        self._recent_deadlines = 0
+        self._recent_missed = 0
+        self.last_stall_s = 0.0            # what the last tick skipped, as time
 
     def start(self) -> float:
         """Tick 0 is due now; returns its deadline."""
@@ -63,6 +82,7 @@ class FixedRate:
             self.missed += skipped
             self._window_missed += skipped
             self.longest_stall_s = max(self.longest_stall_s, skipped * T)
+        self._remember(1 + skipped, skipped)
         self.k = nxt
         due = self.t0 + nxt * T
         late_s = self.late_s = clock.sleep_until(due)
@@ -71,6 +91,30 @@ class FixedRate:
             self._lateness.append(late_s)
             self.on_wall_clock = True
         return skipped
+
+    def _remember(self, deadlines: int, missed: int) -> None:
+        """The last ticks' deadlines and misses, as far back as the window (no list grows)."""
+        self.last_stall_s = missed * self.period_s
+        self._recent.append((deadlines, missed))
+        self._recent_deadlines += deadlines
+        self._recent_missed += missed
+        while self._recent_deadlines - self._recent[0][0] >= self._window:
+            d, m = self._recent.popleft()
+            self._recent_deadlines -= d
+            self._recent_missed -= m
+
+    def losing_rate(self, max_stall_s: float, max_missed_share: float) -> str | None:
+        """On the wall clock: why the loop does not keep its rate now (the last tick
+        skipped `max_stall_s` or more, or that share of the window's deadlines was
+        missed), else None. A virtual clock keeps its rate by definition."""
+        if not self.on_wall_clock:
+            return None
+        if self.last_stall_s >= max_stall_s:
+            return f"one tick took {self.last_stall_s:.2f} s ({round(self.last_stall_s / self.period_s)} periods)"
+        if self._recent_missed >= max_missed_share * self._window:
+            return (f"it missed {self._recent_missed} of its last {self._recent_deadlines} periods "
+                    f"({100 * self._recent_missed / self._recent_deadlines:.0f} %)")
+        return None
 
     def kept_rate(self, max_stall_s: float, max_missed_share: float) -> str | None:
         """None when the loop kept its rate; else why not (a device blocked it for

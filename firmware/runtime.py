@@ -25,7 +25,7 @@ from polypod.boards import is_shipped
 from polypod.firmware.contact import MIN_VALID_SHARE, ContactRatio
 from polypod.firmware.controllers import AmplitudeController, make_controller
 from polypod.firmware.gait import AmplitudeBlend, Gait
-from polypod.firmware.loop import FixedRate
+from polypod.firmware.loop import FixedRate, RateFault
 from polypod.firmware.realtime import QuietCollector
 from polypod.firmware.safety import TrackingFault, TrackingMonitor
 from polypod.firmware.telemetry import SCHEMA_VERSION, CycleRecord, Telemetry, TelemetryError
@@ -37,6 +37,11 @@ OVERRUN_WARN_EVERY_S = 5.0  # throttle: at most one overrun warning per this lon
 # of its deadlines, did not walk as the gait says: not a clean end, whatever stopped it.
 MAX_STALL_S = 0.5
 MAX_MISSED_SHARE = 0.05
+# While walking: a tick that skipped MAX_STALL_S, or this share of the deadlines of the
+# last RATE_WINDOW_S missed, stops the robot safely (it no longer walks the gait); only a
+# loop that keeps its rate feeds the supervisor's watchdog.
+RATE_WINDOW_S = 2.0
+RATE_STOP_SHARE = 0.2
 
 
 class _NullNotifier:
@@ -131,7 +136,7 @@ class Firmware:
             if not self._stop_reason:
                 hal.activate()
                 self.collector.start()     # its full collection costs ms: before the first deadline
-                self.loop = FixedRate(hal.clock, self.dt)
+                self.loop = FixedRate(hal.clock, self.dt, RATE_WINDOW_S)
                 self.loop.start()
                 self._ramp_in()
             if not self._stop_reason:
@@ -145,7 +150,7 @@ class Firmware:
                 self.telemetry.close()
                 raise
             self._fault(result, e)
-        except (HalError, TrackingFault, TelemetryError) as e:
+        except (HalError, TrackingFault, TelemetryError, RateFault) as e:
             self._fault(result, e)
         except Exception as e:      # a backend's or a library's own error: still a safe stop
             self.log.debug("unexpected error", exc_info=True)
@@ -254,10 +259,16 @@ class Firmware:
             if self._stop_reason:
                 return
             self._tick(w, t_g, now_s, reading, present, a_applied)
-            if loop.wait():
+            skipped = loop.wait()
+            losing = loop.losing_rate(MAX_STALL_S, RATE_STOP_SHARE)
+            if losing:
+                raise RateFault(f"the loop cannot keep its {self.board.loop.rate_hz:g} Hz: {losing}; a device is "
+                                "blocking it (an I2C bus or a USB adapter that hangs?): check the devices and their "
+                                "cables (polypod doctor)")
+            if skipped:
                 self._warn_overrun(t_g)
             else:
-                self.notifier.watchdog()
+                self.notifier.watchdog()          # fed only while the loop keeps its rate
 
     def _close_half_cycle(self, w: "_Walk", t_g: float, now_s: float, result: RunResult) -> bool:
         """Close the contact slot; at an update window's end the controller picks the next

@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from polypod.boards.servos import STATUS_RETURN_LEVELS, by_number
+from polypod.boards.servos import MODELS, STATUS_RETURN_LEVELS
 from polypod.hal.dynamixel_table import (AX_STATUS_BIT_NAMES, XL_ALERT, XL_ERROR_NAMES, decode_status, error_names,
                                          health_span, judge, joint_to_ticks, refusal_text, ticks_to_joint,
                                          voltage_span)
@@ -51,7 +51,6 @@ class Servo:
     @classmethod
     def of(cls, port, joint, board_path: str = "") -> "Servo":
         """The servo of a board joint."""
-        from polypod.boards.servos import MODELS
         return cls(port, joint.id, MODELS[joint.model], joint, board_path)
 
     def where(self) -> str:
@@ -307,11 +306,6 @@ def refusal(protocol: int, error: int) -> str:
 def _without_offset(joint):
     from dataclasses import replace
     return replace(joint, offset_rad=0.0)
-
-
-def known_model(model_number: int | None):
-    """The catalogue record of a model number a scan found, or None."""
-    return by_number(model_number)
 
 
 def baud_text(model, code: int) -> str:

@@ -138,3 +138,33 @@ def test_a_virtual_clock_always_keeps_its_rate():
     clock.advance(2.0)                         # compute that took 2 s of virtual time
     loop.wait()
     assert loop.missed == 200 and loop.kept_rate(0.5, 0.05) is None     # deadlines 1..200 passed
+
+
+def test_a_loop_knows_tick_by_tick_when_it_loses_its_rate():
+    clock = JitterClock(5)
+    clock.rng.uniform = lambda a, b: 0.0
+    loop = FixedRate(clock, 0.01, window_s=2.0)           # 200 deadlines back
+    loop.start()
+    for _ in range(300):
+        loop.wait()
+    assert loop.losing_rate(0.5, 0.2) is None
+    for _ in range(10):                                    # 10 ticks of 25 ms: 2 periods missed each
+        clock.compute(0.025)
+        loop.wait()
+    assert loop.losing_rate(0.5, 0.2) is None              # 20 missed of the last 200: 10 %
+    for _ in range(10):
+        clock.compute(0.025)
+        loop.wait()
+    # 40 missed of the window (the 200 deadlines back, 20 ticks of 3): a fifth
+    assert loop.losing_rate(0.5, 0.2) == "it missed 40 of its last 200 periods (20 %)"
+    for _ in range(200):                                   # two seconds at its rate again: the window forgets
+        loop.wait()
+    assert loop.losing_rate(0.5, 0.2) is None and len(loop._recent) <= 200
+    clock.compute(0.555)                                   # one transfer that blocked 555 ms: 55 periods
+    loop.wait()
+    assert loop.losing_rate(0.5, 0.2) == "one tick took 0.55 s (55 periods)"
+    virtual = FixedRate(__import__("polypod.hal.loopback", fromlist=["ManualClock"]).ManualClock(), 0.01)
+    virtual.start()
+    virtual.clock.advance(3.0)
+    virtual.wait()
+    assert virtual.losing_rate(0.5, 0.2) is None           # a simulator's clock owns time

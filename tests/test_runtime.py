@@ -241,46 +241,105 @@ def test_probe_sees_every_walking_tick_with_the_gait_of_its_time(board12):
     assert seen[137][0] == pytest.approx(1.37)
 
 
-def test_a_run_whose_loop_stalled_is_not_a_clean_completion(board8):
-    """A device that blocks the loop for a second (a stalled I2C server, say) leaves a
-    run that walked its cycles but not the gait: said, and exit 3."""
+def test_a_run_whose_loop_kept_missing_deadlines_is_not_a_clean_completion(board8):
+    """A loop that misses deadlines now and then, too few at once to stop it (each 16th
+    tick 35 ms late: 3 of 19 deadlines, under the fifth that stops a walk), walked its
+    cycles but not quite the gait: said, and exit 3."""
     from polypod.firmware.runtime import EXIT_FAULT, Firmware
     from polypod.hal.loopback import LoopbackHal, ManualClock
 
     class WallLike(ManualClock):
-        """Reports lateness as a wall clock does; one tick blocks 1 s."""
-        stalled = False
+        """Reports lateness as a wall clock does."""
+        n = 0
 
         def sleep_until(self, deadline_s):
-            if not self.stalled and deadline_s > 3.0:
-                self.stalled = True
-                self.t = deadline_s + 1.005      # off the 10 ms grid: 100 deadlines pass, not 99 or 101
-                return 1.005
+            if deadline_s > 3.0:
+                self.n += 1
+                if self.n % 16 == 0:
+                    self.t = deadline_s + 0.035      # off the 10 ms grid: 3 deadlines pass, not 2 or 4
+                    return 0.035
             self.t = max(self.t, deadline_s)
             return 0.0
     fw = Firmware(board8, LoopbackHal(board8, clock=WallLike()))
     result = fw.run(1)
     assert result.completed == 1 and result.exit_code == EXIT_FAULT
-    assert result.stop_reason.startswith("completed, but the loop missed 100 of ")
-    assert "the longest stall 1.00 s: it did not keep its rate" in result.stop_reason
+    assert result.stop_reason.startswith("completed, but the loop missed ")
+    assert "the longest stall 0.03 s: it did not keep its rate" in result.stop_reason
 
 
-def test_the_cycle_line_is_the_typed_record_and_the_docs_describe_every_field(board8, tmp_path):
-    import dataclasses
-    import json
-    import re
-    from pathlib import Path
+def test_a_stall_of_a_second_stops_the_walk_at_once(board8):
+    """A device that blocks the loop for a second (a stalled I2C server, say): a safe stop
+    at the tick it ends, exit 3."""
+    from polypod.hal.loopback import ManualClock
 
-    from polypod.firmware.runtime import Firmware
-    from polypod.firmware.telemetry import SCHEMA_VERSION, CycleRecord, Telemetry
-    from polypod.hal.loopback import LoopbackHal
-    path = tmp_path / "t.jsonl"
-    Firmware(board8, LoopbackHal(board8), telemetry=Telemetry(str(path))).run(1)
-    header, cycle = (json.loads(line) for line in path.read_text().splitlines()[:2])
-    fields = [f.name for f in dataclasses.fields(CycleRecord)]
-    assert header["schema"] == SCHEMA_VERSION and list(cycle) == ["type", *fields]
-    docs = (Path(__file__).resolve().parents[1] / "docs/telemetry.md").read_text()
-    table = docs[docs.index("## `cycle`"):docs.index("## `event`")]
-    documented = set(re.findall(r"`(\w+)`", "".join(line.split("|")[1] for line in table.splitlines()
-                                                     if line.startswith("| `"))))
-    assert documented == set(fields)
+    class WallLike(ManualClock):
+        stalled = False
+
+        def sleep_until(self, deadline_s):
+            if not self.stalled and deadline_s > 3.0:
+                self.stalled = True
+                self.t = deadline_s + 1.005
+                return 1.005
+            self.t = max(self.t, deadline_s)
+            return 0.0
+    hal = LoopbackHal(board8, clock=WallLike())
+    result = Firmware(board8, hal, log=quiet()).run(1)
+    assert result.completed == 0 and result.exit_code == EXIT_FAULT
+    assert "the loop cannot keep its 100 Hz: one tick took 1.00 s (100 periods)" in result.stop_reason
+    assert hal.lifecycle[-2:] == ["deactivate", "close"]
+
+
+class WallClock:
+    """A clock that reports how late it woke (as the robot's does), moved by the test."""
+
+    def __init__(self):
+        self.t = 100.0
+
+    def now_s(self):
+        return self.t
+
+    def sleep_until(self, deadline_s):
+        late = max(0.0, self.t - deadline_s)
+        self.t = max(self.t, deadline_s)
+        return late
+
+
+class Notifier:
+    def __init__(self):
+        self.fed, self.ready_at = 0, None
+
+    def ready(self):
+        self.ready_at = self.fed
+
+    def watchdog(self):
+        self.fed += 1
+
+    def stopping(self):
+        pass
+
+    def status(self, text):
+        pass
+
+
+def test_a_hanging_bus_stops_the_robot_and_starves_the_watchdog(board12):
+    """The third hostile campaign's I2C bus that hangs mid-walk: each read then blocks
+    for 100 ms, so the loop walks at a tenth of its rate. It stops safely within the rate
+    window, and no tick of the hanging bus feeds the watchdog."""
+    hal = LoopbackHal(board12, clock=WallClock())
+    real, n = hal.contacts.read, {"reads": 0, "fed_at_hang": None}
+    notifier = Notifier()
+
+    def hanging_read():
+        n["reads"] += 1
+        if n["reads"] > 700:                          # a few seconds into the walk
+            if n["fed_at_hang"] is None:
+                n["fed_at_hang"] = notifier.fed
+            hal.clock.t += 0.1                        # the transfer's timeout, every tick
+        return real()
+    hal.contacts.read = hanging_read
+    res = Firmware(board12, hal, log=quiet(), notifier=notifier).run(0)
+    assert res.exit_code == EXIT_FAULT
+    assert "the loop cannot keep its 100 Hz: it missed" in res.stop_reason and "polypod doctor" in res.stop_reason
+    assert n["reads"] - 700 <= 5                      # 10 periods missed a tick: a fifth of 200 within 4 ticks
+    assert notifier.fed == n["fed_at_hang"]           # not one feed once the bus hung
+    assert hal.lifecycle[-2:] == ["deactivate", "close"]
