@@ -27,6 +27,16 @@ from polypod.hal.interfaces import HalConfigError, HalFault
 STATUS_RETURN_ALL = 2    # every instruction answered: configuration writes are confirmed
 # (the loop's sync writes are broadcasts and never answered, whatever the level)
 HEALTH_PERIOD_S = 1.0    # voltage, temperature and error bits of every servo about this often
+# A Protocol 2.0 servo's Bus Watchdog stops it by itself when no packet has come for it
+# this many loop periods (a crashed or frozen computer): at least 100 ms, at most its
+# 127 x 20 ms. Armed once torque is on, disarmed before torque goes off.
+BUS_WATCHDOG_PERIODS = 20
+BUS_WATCHDOG_UNIT_S = 0.020
+
+
+def bus_watchdog_units(period_s: float) -> int:
+    """The Bus Watchdog value for a loop period: 20 periods, in 20 ms units, 5..127."""
+    return min(127, max(5, math.ceil(BUS_WATCHDOG_PERIODS * period_s / BUS_WATCHDOG_UNIT_S)))
 
 
 def xl_read_period_s(bus_cfg) -> float:
@@ -52,6 +62,9 @@ def configure_servo(port: DxlPort, joint, where: str) -> None:
     steps = [("torque off", "torque_enable", 0),   # before EEPROM: 2.0 locks it while torque is on
              ("return delay 0", "return_delay", 0)]
     if p == 2:
+        # a Bus Watchdog left armed (or fired) by a run that ended without disarming it
+        # would stop the servo, or refuse its goals, while a tool talks to it by hand
+        steps += [("bus watchdog off", "bus_watchdog", 0)] if m.role("bus_watchdog") else []
         # the board is the one source of direction and offset: nothing servo-side may shift them
         steps += [("position mode", "operating_mode", POSITION_MODE), ("drive mode", "drive_mode", 0),
                   ("homing offset 0", "homing_offset", 0), ("profile acceleration 0", "profile_acceleration", 0)]
@@ -235,7 +248,15 @@ class DynamixelJoints:
                 if not port.write(s.id, p, s.model.role("torque_enable").addr, 1, 1, retries=1):
                     raise HalFault(f"{s.name} (ID {s.id} on {bus.cfg.device}) did not take torque on "
                                    f"(status 0x{port.last_error:02X}): check it for a hardware error", s.name)
+            self._bus_watchdog(bus, bus_watchdog_units(self.board.loop.period_s))
         self._pose = pose
+
+    def _bus_watchdog(self, bus: _Bus, units: int) -> None:
+        """Every 2.0 servo's Bus Watchdog, by one sync write (0: off, and clears one that fired)."""
+        group = [s for s in bus.xl if s.model.role("bus_watchdog")]
+        if group:
+            params = [b for s in group for b in (s.id, units)]
+            bus.port.sync_write(2, group[0].model.role("bus_watchdog").addr, 1, params)
 
     def _read_all_positions(self, bus: _Bus) -> dict[int, int]:
         port, out = bus.port, {}
@@ -268,6 +289,8 @@ class DynamixelJoints:
                 for s in group:
                     params += [s.id, 0]
                 try:
+                    if protocol == 2:
+                        self._bus_watchdog(bus, 0)       # before torque off: nothing stops a tool later
                     bus.port.sync_write(protocol, group[0].model.role("torque_enable").addr, 1, params)
                 except Exception as e:  # a dead port must not stop the others from being switched off
                     self.emit("error", bus=bus.cfg.name, message=f"torque off failed on {bus.cfg.device}: {e}")

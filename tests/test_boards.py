@@ -135,4 +135,4 @@ def test_cli_reports_bad_board_in_one_line(cli_env):
     assert len(lines) == 1 and "gait.duty_factor" in lines[0] and "Traceback" not in r.stderr
     r = subprocess.run([sys.executable, "-m", "polypod", "gait", "--board", "nosuch"],
                        capture_output=True, text=True, env=cli_env)
-    assert r.returncode == 2 and "valid boards: centipede12, centipede8" in r.stderr
+    assert r.returncode == 2 and "valid boards: centipede12, centipede12_fsr, centipede12_xl330, centipede8" in r.stderr

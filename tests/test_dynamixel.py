@@ -7,6 +7,7 @@ AX-12A 1023 ticks over 300 deg (3.41 a degree), centre 512; XL430 4095 ticks ove
 """
 import errno
 import math
+import time
 import os
 
 import pytest
@@ -587,6 +588,8 @@ def test_two_buses_each_get_their_own_sync_writes_and_reads(tmp_path):
         j.activate()
         j.read()
         try:
+            legs.drain()
+            body.drain()                     # activation's own packets (torque on, the Bus Watchdog) logged
             n_legs, n_body = len(legs.log), len(body.log)
             for _ in range(3):
                 tick(j, clock, [math.radians(10.0)] * 24)
@@ -599,3 +602,59 @@ def test_two_buses_each_get_their_own_sync_writes_and_reads(tmp_path):
         finally:
             j.deactivate()
             j.close()
+
+
+# ------------------------------------------------------------------ the Bus Watchdog of the 2.0 servos
+def test_the_emulated_bus_watchdog_stops_a_servo_no_packet_reached():
+    from polypod.emulators.dynamixel_emulator import xl430
+    s = xl430(1)
+    s.table[98] = 5                                   # 5 x 20 ms
+    s.table[64] = 1
+    s.heard()
+    s.table[116:120] = (2048 + 2000).to_bytes(4, "little")      # a goal far away: it moves at 342 deg/s
+    time.sleep(0.06)
+    s.heard()                                         # a packet within the 100 ms: it keeps going
+    time.sleep(0.3)
+    moved = s.present_ticks                           # 100 ms after the last packet it stopped
+    assert s.table[98] == 0xFF and s.goal_ticks == moved
+    assert 2048 + 0.13 * 342 * 4096 / 360 < moved < 2048 + 0.25 * 342 * 4096 / 360   # 160 ms of motion, give or take
+    assert s.write(116, (2048).to_bytes(4, "little")) == 4          # data range error until it is written 0
+    assert s.write(98, bytes([0])) == 0 and s.write(116, (2048).to_bytes(4, "little")) == 0
+
+
+def test_the_loop_arms_every_2_0_servos_bus_watchdog_and_disarms_it_at_the_stop(board, emu, configured):
+    from polypod.hal.dynamixel import bus_watchdog_units
+    emu.servo(21).table[98] = 0xFF                   # a watchdog a crashed run left fired
+    j, _, clock = configured()
+    assert emu.servo(21).table[98] == 0               # configure cleared it
+    j.activate()
+    emu.drain()
+    assert bus_watchdog_units(0.01) == 10             # the board's 100 Hz: 20 periods = 200 ms
+    assert bus_watchdog_units(0.001) == 5 and bus_watchdog_units(1.0) == 127      # 100 ms .. 2.54 s
+    assert {emu.servo(jt.id).table[98] for jt in board.joints if jt.model == "2xl430"} == {10}
+    assert all(len(emu.servo(jt.id).table) == 50 for jt in board.joints if jt.model == "ax12a")   # the AX have none
+    j.deactivate()
+    emu.drain()
+    assert {emu.servo(jt.id).table[98] for jt in board.joints if jt.model == "2xl430"} == {0}
+
+
+@pytest.mark.slow
+def test_a_frozen_computer_leaves_the_2_0_servos_stopped(board, emu, configured):
+    """The host stops talking mid-walk (a crash, a frozen kernel): each XL430 axis stops by
+    itself where it is when its Bus Watchdog runs out; the AX-12As, which have none, go on
+    to their last goal and hold it."""
+    import dataclasses
+    fast = dataclasses.replace(board, loop=dataclasses.replace(board.loop, rate_hz=1000.0))   # watchdog 100 ms
+    j, _, clock = configured(fast)
+    j.activate()
+    j.read()
+    tick(j, clock, [math.radians(50.0)] * 24)         # far goals: 569 ticks, 166 ms at 342 deg/s
+    emu.drain()
+    time.sleep(0.5)                                   # silence
+    xl = [emu.servo(jt.id) for jt in board.joints if jt.model == "2xl430"]
+    ax = [emu.servo(jt.id) for jt in board.joints if jt.model == "ax12a"]
+    stopped = [(s.present_ticks, s.goal_ticks, s.table[98]) for s in xl]      # (reading brings it up to now)
+    assert all(fired == 0xFF and present == goal for present, goal, fired in stopped)
+    # stopped on the way: 100 ms (and the time the last packets took) of 342 deg/s, not the 50 deg
+    assert all(300 < present - 2048 < 540 for present, _, _ in stopped), stopped
+    assert all(s.torque_on and s.goal_ticks == s.present_ticks for s in ax)   # at its last goal, holding it

@@ -156,6 +156,8 @@ class XL:
     MODEL, ID, BAUD, RETURN_DELAY, DRIVE_MODE, OPERATING_MODE, PROTOCOL = 0, 7, 8, 9, 10, 11, 13
     HOMING, MAX_POS, MIN_POS, SHUTDOWN, TORQUE_ENABLE, STATUS_RETURN, HW_ERROR = 20, 48, 52, 63, 64, 68, 70
     REGISTERED = 69
+    BUS_WATCHDOG = 98     # 1..127 x 20 ms without a packet for it: it stops, and reads -1 (0xFF)
+    WATCHDOG_FIRED = 0xFF
     PROFILE_ACC, PROFILE_VEL, GOAL, MOVING, PRESENT, VOLTAGE, TEMPERATURE = 108, 112, 116, 122, 132, 144, 146
     MAX_VOLTAGE, MIN_VOLTAGE = 32, 34
     PROTOCOL_1 = False
@@ -242,7 +244,7 @@ class Servo:
         self.refused_goals: list[int] = []     # goals outside the servo's limits (not applied)
         self.torque_history: list[tuple[float, int]] = []   # (time, torque enable written)
         self._pos = float(self.centre_ticks)
-        self._t_last = time.monotonic()
+        self._t_last = self._heard_t = time.monotonic()
         self._set(self.t.GOAL, self.psize, self.centre_ticks)
         self._store_present()
 
@@ -333,10 +335,25 @@ class Servo:
     def _set(self, addr: int, size: int, value: int) -> None:
         self.table[addr:addr + size] = (value & ((1 << 8 * size) - 1)).to_bytes(size, "little")
 
+    def heard(self) -> None:
+        """A packet for this servo came (its ID, a broadcast, a sync instruction naming it)."""
+        self._advance()                 # up to now, under the watchdog as it was
+        self._heard_t = time.monotonic()
+
     def _advance(self) -> None:
-        """Move toward the goal at the no-load speed while torque is on."""
+        """Move toward the goal at the no-load speed while torque is on; a 2.0 servo whose
+        Bus Watchdog ran out (no packet for it that long) stops where it was then."""
         now = time.monotonic()
-        dt, self._t_last = now - self._t_last, now
+        if not self.ax and 0 < self.table[XL.BUS_WATCHDOG] < 0x80:
+            fires = self._heard_t + self.table[XL.BUS_WATCHDOG] * 0.020
+            if fires <= now:
+                self._move(fires)
+                self.table[XL.BUS_WATCHDOG] = XL.WATCHDOG_FIRED
+                self._set(XL.GOAL, 4, int(round(self._pos)))
+        self._move(now)
+
+    def _move(self, now: float) -> None:
+        dt, self._t_last = max(0.0, now - self._t_last), max(self._t_last, now)
         moving = self.torque_on and (not self.ax or self._get(AX.TORQUE_LIMIT, 2) > 0)
         if moving:
             goal = self._get(self.t.GOAL, self.psize)
@@ -391,6 +408,8 @@ class Servo:
         if not self.ax and addr < XL.EEPROM_END and self.table[XL.TORQUE_ENABLE]:
             return E2_ACCESS  # EEPROM is locked while torque is on (2.0 servos)
         goal = self.t.GOAL
+        if not self.ax and self.table[XL.BUS_WATCHDOG] == XL.WATCHDOG_FIRED and addr <= goal < end:
+            return E2_RANGE   # stopped by its Bus Watchdog: no goal until Bus Watchdog is written 0
         if addr <= goal < end or addr < goal + self.psize <= end:
             new = bytearray(self.table[goal:goal + self.psize])
             for k, b in enumerate(data):
@@ -455,6 +474,7 @@ class Servo:
 
     def reboot(self) -> None:
         self.table[XL.HW_ERROR] = 0
+        self.table[XL.BUS_WATCHDOG] = 0
         self._hw_error = 0
         self.table[XL.TORQUE_ENABLE] = 0
         self._advance()
@@ -761,6 +781,9 @@ class DynamixelEmulator:
             targets = hearing
         else:
             targets = [s for s in hearing if s.id == dxl_id]
+        if ok and inst not in (SYNC_WRITE, SYNC_READ):
+            for s in targets:
+                s.heard()
         if not ok:
             for s in targets if dxl_id != BROADCAST else ():
                 self._reply(s, proto, E1_CHECKSUM if proto == 1 else E2_CRC, b"", force=True)
@@ -857,6 +880,7 @@ class DynamixelEmulator:
         for k in range(0, len(rest) - step + 1, step):
             s = by_id.get(rest[k])
             if s is not None:
+                s.heard()
                 data = rest[k + 1:k + step]
                 if not s.write(addr, data):
                     s.after_write(addr, data)
@@ -868,5 +892,6 @@ class DynamixelEmulator:
             s = by_id.get(dxl_id)
             if s is None:
                 continue
+            s.heard()
             err, data = s.read(addr, size)
             self._reply(s, 2, s.status_error() | err, b"" if err else data, SYNC_READ)
