@@ -28,15 +28,19 @@ STATUS_RETURN_ALL = 2    # every instruction answered: configuration writes are 
 # (the loop's sync writes are broadcasts and never answered, whatever the level)
 HEALTH_PERIOD_S = 1.0    # voltage, temperature and error bits of every servo about this often
 # A Protocol 2.0 servo's Bus Watchdog stops it by itself when no packet has come for it
-# this many loop periods (a crashed or frozen computer): at least 100 ms, at most its
-# 127 x 20 ms. Armed once torque is on, disarmed before torque goes off.
+# this long (a crashed or frozen computer): 20 loop periods, and at least 1 s, longer than
+# the half-second stall on which the loop stops the robot itself (firmware.runtime,
+# MAX_STALL_S), so a pause the loop rides through never freezes a joint behind its back;
+# at most its 127 x 20 ms. Armed once torque is on, disarmed before torque goes off.
 BUS_WATCHDOG_PERIODS = 20
+BUS_WATCHDOG_MIN_S = 1.0
 BUS_WATCHDOG_UNIT_S = 0.020
 
 
 def bus_watchdog_units(period_s: float) -> int:
-    """The Bus Watchdog value for a loop period: 20 periods, in 20 ms units, 5..127."""
-    return min(127, max(5, math.ceil(BUS_WATCHDOG_PERIODS * period_s / BUS_WATCHDOG_UNIT_S)))
+    """The Bus Watchdog value for a loop period, in 20 ms units: 50..127 (1..2.54 s)."""
+    seconds = max(BUS_WATCHDOG_MIN_S, BUS_WATCHDOG_PERIODS * period_s)
+    return min(127, math.ceil(seconds / BUS_WATCHDOG_UNIT_S - 1e-9))
 
 
 def xl_read_period_s(bus_cfg) -> float:

@@ -629,9 +629,9 @@ def test_the_loop_arms_every_2_0_servos_bus_watchdog_and_disarms_it_at_the_stop(
     assert emu.servo(21).table[98] == 0               # configure cleared it
     j.activate()
     emu.drain()
-    assert bus_watchdog_units(0.01) == 10             # the board's 100 Hz: 20 periods = 200 ms
-    assert bus_watchdog_units(0.001) == 5 and bus_watchdog_units(1.0) == 127      # 100 ms .. 2.54 s
-    assert {emu.servo(jt.id).table[98] for jt in board.joints if jt.model == "2xl430"} == {10}
+    # 20 periods, at least 1 s (longer than the half-second stall the loop stops on), at most 2.54 s
+    assert (bus_watchdog_units(0.01), bus_watchdog_units(0.075), bus_watchdog_units(1.0)) == (50, 75, 127)
+    assert {emu.servo(jt.id).table[98] for jt in board.joints if jt.model == "2xl430"} == {50}
     assert all(len(emu.servo(jt.id).table) == 50 for jt in board.joints if jt.model == "ax12a")   # the AX have none
     j.deactivate()
     emu.drain()
@@ -643,11 +643,13 @@ def test_a_frozen_computer_leaves_the_2_0_servos_stopped(board, emu, configured)
     """The host stops talking mid-walk (a crash, a frozen kernel): each XL430 axis stops by
     itself where it is when its Bus Watchdog runs out; the AX-12As, which have none, go on
     to their last goal and hold it."""
-    import dataclasses
-    fast = dataclasses.replace(board, loop=dataclasses.replace(board.loop, rate_hz=1000.0))   # watchdog 100 ms
-    j, _, clock = configured(fast)
+    j, _, clock = configured()
     j.activate()
     j.read()
+    for s in emu.servos:
+        if s.model == "2xl430":
+            s.heard()                                 # (as a packet does: up to now under the 1 s one)
+            s.table[98] = 5                           # 100 ms, shorter than polypod's 1 s, to see it stop mid-way
     tick(j, clock, [math.radians(50.0)] * 24)         # far goals: 569 ticks, 166 ms at 342 deg/s
     emu.drain()
     time.sleep(0.5)                                   # silence
