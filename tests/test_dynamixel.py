@@ -646,6 +646,7 @@ def test_a_frozen_computer_leaves_the_2_0_servos_stopped(board, emu, configured)
     j, _, clock = configured()
     j.activate()
     j.read()
+    emu.drain()                                       # the arming sync write is in
     for s in emu.servos:
         if s.model == "2xl430":
             s.heard()                                 # (as a packet does: up to now under the 1 s one)
@@ -656,7 +657,7 @@ def test_a_frozen_computer_leaves_the_2_0_servos_stopped(board, emu, configured)
     xl = [emu.servo(jt.id) for jt in board.joints if jt.model == "2xl430"]
     ax = [emu.servo(jt.id) for jt in board.joints if jt.model == "ax12a"]
     stopped = [(s.present_ticks, s.goal_ticks, s.table[98]) for s in xl]      # (reading brings it up to now)
-    assert all(fired == 0xFF and present == goal for present, goal, fired in stopped)
+    assert all(fired == 0xFF and present == goal for present, goal, fired in stopped), stopped
     # stopped on the way: 100 ms (and the time the last packets took) of 342 deg/s, not the 50 deg
     assert all(300 < present - 2048 < 540 for present, _, _ in stopped), stopped
     assert all(s.torque_on and s.goal_ticks == s.present_ticks for s in ax)   # at its last goal, holding it
