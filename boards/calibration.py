@@ -5,17 +5,17 @@ on one robot: an offset per joint (`[offsets_deg]`, servo = centre + orientation
 (joint + offset)), a contact threshold per leg (`[thresholds_counts]`) and `[meta]`
 (when and by what). `check_calibration` is the one validator: the loader, the
 calibrate steps (before they write) and `doctor` all go through it. Writes are
-atomic. Standard library only.
+atomic (`boards.files`). Standard library only.
 """
 from __future__ import annotations
 
 import os
-import tempfile
 import tomllib
 from datetime import datetime, timezone
 from pathlib import Path
 
 from polypod.boards.config import BoardError, check_writable
+from polypod.boards.files import write_atomic
 from polypod.boards.schema import Reader, parse_toml
 from polypod.boards.sensors import DEFAULT_SENSOR, SENSORS
 
@@ -141,33 +141,3 @@ def write_calibration(board, offsets_deg: dict | None = None, thresholds_counts:
         raise BoardError(f"{path}: could not write the calibration ({e.strerror or e}); the old file is "
                          "unchanged: check the folder is writable (sudo?) and run the step again") from None
     return path
-
-
-def write_atomic(path: str | os.PathLike, text: str) -> None:
-    """Replace `path` with `text` so that a crash leaves the old file or the new, never half of one.
-
-    Temp file in the same folder (os.replace is atomic only within a file system),
-    fsync before the rename (else the rename can reach the disk before the data),
-    fsync of the folder after it (else the rename itself can be lost at a power cut).
-    """
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
-        # mkstemp makes 0600; keep the old file's mode, else the usual 0644
-        os.chmod(tmp, path.stat().st_mode & 0o7777 if path.exists() else 0o644)
-        os.replace(tmp, path)
-    except BaseException:  # KeyboardInterrupt too: never leave the temp file behind
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
-    dfd = os.open(path.parent, os.O_RDONLY)
-    try:
-        os.fsync(dfd)
-    finally:
-        os.close(dfd)

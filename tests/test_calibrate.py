@@ -16,7 +16,7 @@ from polypod.emulators.dynamixel_emulator import DynamixelEmulator, ax12a, servo
 from polypod.emulators.mpr121_model import MPR121Model, install
 from polypod.cli import calibrate as calibrate_cmd
 from polypod.cli.calibrate import CalibrationError
-from polypod.boards.calibration import write_atomic
+from polypod.boards.files import write_atomic
 
 AX_TPD, XL_TPD = 1023 / 300, 4096 / 360   # ticks per degree (e-manual), written here independently
 

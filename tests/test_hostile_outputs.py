@@ -109,6 +109,80 @@ def test_outputs_beside_the_package_are_not_refused(tmp_path):
     """Only the package itself is protected: a folder whose name begins like it is not it."""
     from polypod.cli.common import package_folders, refuse_overwrite
     root = package_folders()[0]          # the package itself: tools/ in a checkout, site-packages/polypod installed
-    refuse_overwrite({"--out": root + "-mine/x.png", "--plot": str(tmp_path / "x.png")}, {})
+    with pytest.raises(ValueError) as beside:                     # refused for its missing folder, not as ours
+        refuse_overwrite({"--out": root + "-mine/x.png", "--plot": str(tmp_path / "x.png")}, {})
+    assert "does not exist" in str(beside.value) and "inside the installed" not in str(beside.value)
     with pytest.raises(ValueError, match="inside the installed polypod package"):
         refuse_overwrite({"--out": str(boards.BOARDS_DIR / "sub" / ".." / "x.png")}, {})
+
+
+# ------------------------------------------------------------------ the one rule for the files polypod writes
+def _specials(tmp_path):
+    """What is not a regular file at an output path: (name, path, how to tell it is intact)."""
+    import stat
+    fifo = tmp_path / "fifo"
+    os.mkfifo(fifo)
+    target = tmp_path / "mine.txt"
+    target.write_text("my own words\n")
+    link = tmp_path / "link.urdf"
+    link.symlink_to(target)
+    folder = tmp_path / "folder.urdf"
+    folder.mkdir()
+    out = [("a FIFO", fifo, lambda: stat.S_ISFIFO(os.lstat(fifo).st_mode)),
+           ("a link", link, lambda: link.is_symlink() and target.read_text() == "my own words\n"),
+           ("a folder", folder, lambda: folder.is_dir())]
+    if os.geteuid() == 0:                            # a device node like /dev/null, of this test's own
+        dev = tmp_path / "null"
+        os.mknod(dev, stat.S_IFCHR | 0o666, os.makedev(1, 3))
+        out.append(("a character device", dev, lambda: stat.S_ISCHR(os.lstat(dev).st_mode)))
+    return out
+
+
+@pytest.mark.parametrize("command", ["urdf", "mjcf"])
+def test_a_writer_never_replaces_what_is_not_a_regular_file(tmp_path, capsys, command):
+    for what, path, intact in _specials(tmp_path):
+        assert main([command, "--board", "centipede8", "--out", str(path)]) == 2, what
+        err = capsys.readouterr().err
+        assert err.startswith(f"polypod: error: --out {path} ") and err.count("\n") == 1, err
+        assert (f"is {what}" if what != "a link" else "is a link") in err and intact(), (what, err)
+    assert main([command, "--board", "centipede8", "--out", str(tmp_path / "no" / "such" / "x.xml")]) == 2
+    assert "the folder" in capsys.readouterr().err
+
+
+def test_minus_is_standard_output(capsys):
+    assert main(["urdf", "--board", "centipede8", "--out", "-"]) == 0
+    out = capsys.readouterr().out
+    assert out.lstrip().startswith("<?xml") and "<robot" in out and "wrote" not in out
+    assert not os.path.lexists("-")
+
+
+def test_a_replaced_file_keeps_its_mode_but_never_its_set_id_bits(tmp_path):
+    from polypod.boards.files import write_atomic
+    path = tmp_path / "x.txt"
+    path.write_text("old\n")
+    os.chmod(path, 0o6755)                            # set-user-ID and set-group-ID
+    write_atomic(path, "new\n")
+    assert path.read_text() == "new\n" and oct(os.stat(path).st_mode & 0o7777) == oct(0o755)
+
+
+def test_outputs_into_a_missing_folder_or_onto_a_folder_are_refused_before_any_trial(tmp_path, capsys):
+    import time
+    start = time.monotonic()
+    argv = [*SWEEP, "--plot", str(tmp_path / "missing" / "sweep.png")]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert "--plot" in err and "does not exist" in err and time.monotonic() - start < 5   # no trial walked
+    assert main([*SWEEP, "--targets", str(tmp_path)]) == 2 and "is a folder" in capsys.readouterr().err
+    assert main(["run", "--board", "centipede8", "--cycles", "1", "--snapshot", str(tmp_path)]) == 2
+    assert "--snapshot" in capsys.readouterr().err
+
+
+def test_board_copy_and_targets_never_write_through_a_link(tmp_path, capsys):
+    target = tmp_path / "elsewhere.toml"
+    target.write_text("# someone else's file\n")
+    link = tmp_path / "mine.toml"
+    link.symlink_to(target)
+    assert main(["board", "copy", "centipede8", str(link), "--force"]) == 2
+    assert "is a link" in capsys.readouterr().err and target.read_text() == "# someone else's file\n"
+    assert main([*SWEEP, "--targets", str(link)]) == 2
+    assert "is a link" in capsys.readouterr().err and link.is_symlink()

@@ -6,7 +6,6 @@ edit and calibrate.
 """
 from __future__ import annotations
 
-import shutil
 from pathlib import Path
 
 
@@ -48,9 +47,8 @@ def copy_cmd(args) -> int:
         raise ValueError(f"{args.path}: a board file ends in .toml (or give a folder)")
     if dst.exists() and not args.force:
         raise ValueError(f"{dst} exists: it may hold your edits; --force replaces it")
-    if not dst.parent.is_dir():
-        raise ValueError(f"{dst.parent}: no such folder")
-    shutil.copyfile(src, dst)
+    from polypod.boards.files import write_atomic
+    write_atomic(dst, src.read_text(encoding="utf-8"))
     print(f"{args.name} copied to {dst}: edit it there, then polypod calibrate zero --board {dst} "
           "(the calibration file goes beside it)")
     return 0

@@ -576,7 +576,7 @@ def range_cmd(args) -> int:
     import tomllib
 
     from polypod.boards import BoardError, build_board, check_writable, read_calibration
-    from polypod.boards.calibration import write_atomic
+    from polypod.boards.files import write_atomic
     from polypod.boards.edit import set_joint_limits
     board = load(args)
     check_writable(board)            # before the joints are moved: the result could not be written

@@ -93,15 +93,21 @@ def _inside(path: str, folder: str) -> bool:
     return os.path.commonpath([os.path.realpath(path), folder]) == folder
 
 
-def refuse_overwrite(outputs, inputs: dict[str, str | None]) -> None:
-    """Refused before anything is opened, one line naming both: an output (option -> path,
-    a dict or (option, path) pairs) inside the installed package (a shipped board, the code,
-    its data: writing there changes polypod itself), an output that is one of the inputs
-    (what -> path) or another output, all resolved through links."""
+def refuse_overwrite(outputs, inputs: dict[str, str | None], folders=(), stdout_ok=()) -> None:
+    """Refused before anything is opened or any work done, one line naming both: an output
+    (option -> path, a dict or (option, path) pairs) that breaks the rule for the files
+    polypod writes (`boards.files`: a regular file, never through a link, never a device
+    or FIFO, in a folder that exists and may be written; `-` only for the options in
+    `stdout_ok`; the paths in `folders` are output folders, made if missing), an output
+    inside the installed package (a shipped board, the code, its data: writing there
+    changes polypod itself), an output that is one of the inputs (what -> path) or another
+    output, all resolved through links."""
+    from polypod.boards.files import STDOUT, check_output
     given = [(option, out) for option, out in (outputs.items() if isinstance(outputs, dict) else outputs) if out]
-    folders = package_folders()
-    for option, out in given:
-        inside = next((f for f in folders if _inside(out, f)), None)
+    files = [(option, out) for option, out in given if out != STDOUT]
+    package = package_folders()
+    for option, out in files:
+        inside = next((f for f in package if _inside(out, f)), None)
         if inside:
             raise ValueError(f"{option} {out} is inside the installed polypod package ({inside}): writing there "
                              "would change polypod itself; write to a path of your own")
@@ -109,11 +115,17 @@ def refuse_overwrite(outputs, inputs: dict[str, str | None]) -> None:
             if path and _same_file(out, path):
                 raise ValueError(f"{option} {out} is the {what} ({path}): it would be overwritten; "
                                  "write to another path")
-    for i, (a, path_a) in enumerate(given):
-        for b, path_b in given[i + 1:]:
+    for i, (a, path_a) in enumerate(files):
+        for b, path_b in files[i + 1:]:
             if _same_file(path_a, path_b):
                 raise ValueError(f"{a} {path_a} and {b} {path_b} are the same file: one would overwrite the "
                                  "other; give each its own path")
+    for option, out in given:
+        if out in folders:
+            if os.path.islink(out) or (os.path.exists(out) and not os.path.isdir(out)):
+                raise ValueError(f"{option} {out}: give a folder of your own (not a link, not a file)")
+        elif not any(os.path.dirname(out) == f and not os.path.exists(f) for f in folders):
+            check_output(out, option, stdout_ok=option in stdout_ok)     # (in a folder not made yet: nothing there)
 
 
 class _CurrentStream(logging.StreamHandler):

@@ -116,9 +116,8 @@ def experiment(args) -> int:
     if args.targets:
         source = (f"on the robot, board {board.name} ({args.board})" if board else f"{sim} simulator, "
                   f"{setup.legs[0]} legs") + f", {trials} trials per condition"
-        text = lab.targets(setup, source)
-        with open(args.targets, "w", encoding="utf-8") as f:
-            f.write(text)
+        from polypod.boards.files import write_atomic
+        write_atomic(args.targets, lab.targets(setup, source))
     if args.plot:
         lab.plot(rows, args.name, args.plot)
     if args.json:

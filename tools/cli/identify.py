@@ -78,7 +78,7 @@ def refuse_clashes(args, outputs: tuple[str, ...]) -> None:
     out = [("--results", args.results)]
     if args.out:
         out += [("--out", args.out)] + [("--out", str(Path(args.out) / name)) for name in outputs]
-    refuse_overwrite(out, inputs)
+    refuse_overwrite(out, inputs, folders={args.out})
 
 
 def sample_handler(args) -> int:

@@ -22,7 +22,7 @@ def register(sub) -> None:
                                                             "rugose:0.32)")
     p.add_argument("--seed", type=number(0, 2**32 - 1, integer=True), default=0,
                    help="terrain seed, 0..4294967295 (default 0)")
-    p.add_argument("--out", required=True, metavar="FILE", help="the .xml file to write")
+    p.add_argument("--out", required=True, metavar="FILE", help="the .xml file to write (- for standard output)")
     p.set_defaults(func=write_mjcf)
 
 
@@ -49,9 +49,11 @@ def model_xml(board, terrain: str, seed: int) -> str:
 
 
 def write_mjcf(args) -> int:
-    from polypod.boards.calibration import write_atomic
+    from polypod.boards.files import write_atomic
     board = load(args)
-    refuse_overwrite({"--out": args.out}, board_inputs(board))
+    refuse_overwrite({"--out": args.out}, board_inputs(board), stdout_ok={"--out"})
     write_atomic(args.out, model_xml(board, args.terrain, args.seed))
+    if args.out == "-":
+        return 0
     print(f"wrote {args.out}; open it with: python -m mujoco.viewer --mjcf {args.out}")
     return 0

@@ -105,7 +105,7 @@ def plot_run(args) -> int:
 
     from polypod.cli.common import refuse_overwrite
     for out in (args.out, *(os.path.join(args.out, name) for name in FIGURES)):
-        refuse_overwrite({"--out": out}, {"telemetry file": args.telemetry})
+        refuse_overwrite({"--out": out}, {"telemetry file": args.telemetry}, folders={args.out})
     header, cycles = _read(args.telemetry)
     plt = _matplotlib()
     os.makedirs(args.out, exist_ok=True)

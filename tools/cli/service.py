@@ -27,7 +27,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from polypod.boards.calibration import write_atomic
+from polypod.boards.files import write_atomic
 
 DEPLOY = Path(__file__).resolve().parents[1] / "deploy"
 UNIT_NAME = "polypod.service"

@@ -13,16 +13,18 @@ def register(sub) -> None:
                                    "and knee. The same bodies as `polypod mjcf`, without the cables, bands and "
                                    "terrain URDF cannot describe.")
     add_board_options(p)
-    p.add_argument("--out", required=True, metavar="FILE", help="the .urdf file to write")
+    p.add_argument("--out", required=True, metavar="FILE", help="the .urdf file to write (- for standard output)")
     p.set_defaults(func=write_urdf)
 
 
 def write_urdf(args) -> int:
-    from polypod.boards.calibration import write_atomic
+    from polypod.boards.files import write_atomic
     from polypod.sim.urdf import build_urdf
     board = load(args)
-    refuse_overwrite({"--out": args.out}, board_inputs(board))
+    refuse_overwrite({"--out": args.out}, board_inputs(board), stdout_ok={"--out"})
     write_atomic(args.out, build_urdf(board))
+    if args.out == "-":
+        return 0
     n = board.modules
     print(f"wrote {args.out}: {board.name}, {8 * n + 1} links, {4 * n} servo joints and {4 * n} passive leg joints "
           f"(lift pivot and knee per leg)")
