@@ -18,6 +18,11 @@ from polypod.hal.dynamixel_table import AX_BAD_READ, AX_BAD_WRITE, XL_ERRNUM_MAS
 from polypod.hal.interfaces import HalConfigError
 
 RETURN_DELAY_MAX_MS = 0.508  # register maximum 254 x 2 us: what an unconfigured servo may wait
+# The rates dynamixel-sdk 4.1 opens a port at (the termios speeds its PortHandler maps; it
+# cannot set another, such as the AX-12A's 200k, 250k and 400k): a servo at any other rate
+# is out of polypod's reach (docs/hardware.md, "Baud rates")
+SDK_BAUDS = frozenset({9_600, 19_200, 38_400, 57_600, 115_200, 230_400, 460_800, 500_000, 576_000, 921_600,
+                       1_000_000, 1_152_000, 2_000_000, 2_500_000, 3_000_000, 3_500_000, 4_000_000})
 
 
 def latency_timer_path(device: str, sysfs_root: str = "/sys") -> Path | None:
@@ -83,6 +88,8 @@ def _port_class():
                     if left_ms > 0:
                         select.select([self.ser.fileno()], [], [], min(left_ms, 100.0) / 1e3)
                         data = self.ser.read(length)
+                if data and len(self.read_back) < 2 * len(self.last_packet):
+                    self.read_back += data
                 if data and not self._late_counted and self.getTimeSinceStart() > self.own_timeout_ms:
                     self._late_counted = True
                     self.late_replies += 1
@@ -98,7 +105,15 @@ def _port_class():
                     self.discarded += self.ser.in_waiting
                     self.ser.reset_input_buffer()
 
+            last_packet = b""      # what went out last, and what came back since: a port that
+            read_back = b""        # echoes (a loopback, an adapter in echo mode) hands the packet back
+
+            @property
+            def echoed(self) -> bool:
+                return bool(self.last_packet) and self.read_back.startswith(self.last_packet)
+
             def writePort(self, packet):
+                self.last_packet, self.read_back = bytes(packet), b""
                 n = self.ser.write(packet)
                 self.bytes_written += n or 0
                 self.packets_written += 1

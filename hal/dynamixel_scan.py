@@ -33,6 +33,7 @@ class Found:
     protocol: int
     baud: int
     duplicate: bool = False   # its replies overlap: two servos answering to one ID (model_number 0 if none was whole)
+    echo: bool = False        # what came back was the packet sent: the port echoes, no servo answered
 
     @property
     def model(self) -> str:
@@ -195,12 +196,31 @@ def find(port, pairs, ids, latency_ms: float, timeout_ms: float | None = None, a
             model, duplicate = answer(port, i, protocol, attempts + (i in heard))
             model = model if model is not None else heard.get(i)
             if model is not None or duplicate:
-                here.append(Found(i, model or 0, protocol, baud, duplicate))
+                here.append(Found(i, model or 0, protocol, baud, duplicate, echo=port.port.echoed))
         if progress:
             progress(f"{baud} bps, protocol {protocol}.0: " + (", ".join(f"ID {f.id}" for f in here) or "none"),
                      done=True)
         found += here
     return found, skipped
+
+
+def not_a_bus(found: list[Found], probed: int) -> str:
+    """Why what a scan found is not servos, or "": the port echoes what it sends (every
+    'reply' the packet itself: a 1.0 ping then reads as model 512), or most of the IDs
+    probed at one baud answered with bytes that make no reply (another device, or line
+    noise)."""
+    if any(f.echo for f in found):
+        return ("the port echoes what it sends (a loopback, TX wired to RX, or an adapter in echo mode): what "
+                "came back was polypod's own packets, not a servo's reply")
+    by_rate: dict[tuple[int, int], list[Found]] = {}
+    for f in found:
+        by_rate.setdefault((f.baud, f.protocol), []).append(f)
+    for (baud, protocol), fs in sorted(by_rate.items()):
+        garbled = [f for f in fs if f.duplicate and not f.model_number]
+        if len(garbled) >= 8 and len(garbled) >= probed // 2:
+            return (f"{len(garbled)} of {probed} IDs answered at {baud} bps, protocol {protocol}.0 with bytes that "
+                    "make no reply: another device, or noise on the line, not servos")
+    return ""
 
 
 def duplicates(found: list[Found]) -> dict[int, list[Found]]:

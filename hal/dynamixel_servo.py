@@ -11,6 +11,7 @@ import math
 from dataclasses import dataclass
 
 from polypod.boards.servos import MODELS, STATUS_RETURN_LEVELS
+from polypod.hal.dynamixel_port import SDK_BAUDS
 from polypod.hal.dynamixel_table import (AX_STATUS_BIT_NAMES, XL_ALERT, XL_ERROR_NAMES, decode_status, error_names,
                                          health_span, judge, joint_to_ticks, refusal_text, ticks_to_joint,
                                          voltage_span)
@@ -107,9 +108,12 @@ class Servo:
         if it.name == "operating_mode" and value not in modes:
             raise ServoError("operating_mode takes " + ", ".join(f"{k} ({v})" for k, v in modes.items())
                              + f", not {value}")
-        if it.name == "baud_rate" and value not in self.model.baud_codes.values():
-            raise ServoError(f"baud_rate code {value} is not one dynamixel-sdk can talk at; codes: "
-                             + ", ".join(f"{c} ({b} bps)" for b, c in sorted(self.model.baud_codes.items())))
+        reachable = {b: c for b, c in self.model.baud_codes.items() if b in SDK_BAUDS}
+        if it.name == "baud_rate" and value not in reachable.values():
+            rate = next((f" ({b} bps)" for b, c in self.model.baud_codes.items() if c == value), "")
+            raise ServoError(f"baud_rate code {value}{rate} is not one dynamixel-sdk can talk at: the servo would "
+                             "be out of polypod's reach; codes: "
+                             + ", ".join(f"{c} ({b} bps)" for b, c in sorted(reachable.items())))
         if it.eeprom and self.protocol == 2 and self.read("torque_enable"):
             raise ServoError(f"{it.name} is in EEPROM, which the {self.model.product} takes only with torque off: "
                              f"polypod servo torque off --id {self.id} first")

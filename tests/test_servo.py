@@ -5,6 +5,8 @@ centre 2048, profile velocity 0.229 rpm a count)."""
 import io
 import sys
 
+import os
+
 import pytest
 
 from polypod.cli import main
@@ -296,10 +298,16 @@ def test_find_port_names_the_port_that_vanished(capsys, monkeypatch):
 
 
 @pytest.mark.slow
-def test_without_port_every_serial_port_is_tried(capsys, monkeypatch, tmp_path):
+def test_without_port_every_dynamixel_adapter_is_tried_and_no_other_port(capsys, monkeypatch, tmp_path):
     from polypod.cli import calibrate
+    modem = tmp_path / "ttyACM0"                   # a port that is no Dynamixel adapter: never opened
+    modem.write_text("")
+    os.chmod(modem, 0)                             # (opening it at all would fail loudly)
     with DynamixelEmulator([ax12a(13)]) as a, DynamixelEmulator([ax12a(21), ax12a(13)]) as b:
-        monkeypatch.setattr(calibrate, "list_ports", lambda: [str(tmp_path / "ttyUSB9"), a.path, b.path])
+        monkeypatch.setattr(calibrate, "serial_ports", lambda: [(str(tmp_path / "ttyUSB9"), "FTDI FT232H (ROBOTIS U2D2)"),
+                                                                (a.path, "FTDI FT232H (ROBOTIS U2D2)"),
+                                                                (b.path, "FTDI FT232R (USB2Dynamixel)"),
+                                                                (str(modem), "")])
         assert main(["servo", "ping", "--id", "21"]) == 0
         out = capsys.readouterr()
         assert out.out.strip() == "ID 21 (AX-12A, protocol 1.0, 1000000 bps) answers"
@@ -317,10 +325,24 @@ def test_without_port_every_serial_port_is_tried(capsys, monkeypatch, tmp_path):
         mine, theirs = text.split(f"{b.path}:\n")
         assert [line.split()[0] for line in mine.splitlines()[1:]] == ["13"]
         assert [line.split()[0] for line in theirs.splitlines()[1:]] == ["13", "21"]
-        assert "ttyUSB9: not scanned" in out.err
-    monkeypatch.setattr(calibrate, "list_ports", lambda: [])
+        assert "ttyUSB9: not scanned" in out.err and "ttyACM0" not in out.out + out.err
+    monkeypatch.setattr(calibrate, "serial_ports", lambda: [("/dev/ttyS0", ""), ("/dev/ttyACM0", "")])
     assert main(["servo", "info", "--id", "1"]) == 2
-    refused(capsys, "no serial port found")
+    refused(capsys, "no Dynamixel USB adapter found (serial ports that are none: /dev/ttyS0, /dev/ttyACM0, not opened")
+    monkeypatch.setattr(calibrate, "serial_ports", lambda: [])
+    assert main(["calibrate", "scan"]) == 2 and "no Dynamixel USB adapter found: plug" in capsys.readouterr().err
+
+
+def test_the_known_adapters_by_usb_id(monkeypatch):
+    from types import SimpleNamespace
+    from serial.tools import list_ports as lp
+    from polypod.cli import calibrate
+    ports = [SimpleNamespace(device="/dev/ttyUSB0", vid=0x0403, pid=0x6014), SimpleNamespace(device="/dev/ttyACM0",
+             vid=0x1546, pid=0x01A8), SimpleNamespace(device="/dev/ttyS0", vid=None, pid=None),
+             SimpleNamespace(device="/dev/ttyACM1", vid=0x2F5D, pid=0x2202)]
+    monkeypatch.setattr(lp, "comports", lambda: ports)        # a U2D2, a u-blox GPS, a UART, an OpenRB-150
+    assert calibrate.serial_ports() == [("/dev/ttyACM0", ""), ("/dev/ttyACM1", "ROBOTIS (OpenRB, OpenCR, U2D2 PHB)"),
+                                        ("/dev/ttyS0", ""), ("/dev/ttyUSB0", "FTDI FT232H (ROBOTIS U2D2)")]
 
 
 @pytest.mark.slow
@@ -365,3 +387,21 @@ def test_a_reset_that_would_land_on_a_taken_id_1_is_refused(capsys, shared_id):
             assert main(["servo", "factory-reset", "--id", "43", "--all", "--force", "--yes", "--port", emu.path]) == 2
             refused(capsys, "already answers as ID 1")
             assert emu.count("reset") == 0
+
+
+def test_a_baud_code_out_of_polypods_reach_is_refused(bus, capsys):
+    """AX-12A code 9 is 200 kbps: the servo can, dynamixel-sdk cannot open a port at it,
+    so a servo moved there could not be reached again (hostile input 8)."""
+    assert servo(bus, "write", "baud_rate", "9", "--id", "13", "--yes") == 2
+    err = capsys.readouterr().err
+    assert "baud_rate code 9 (200000 bps) is not one dynamixel-sdk can talk at" in err and "out of polypod's reach" in err
+    assert bus.servo(13).table[4] == 1                        # still 1 Mbps
+
+
+def test_the_sdks_baud_rates_are_what_polypod_says():
+    from dynamixel_sdk import PortHandler
+    from polypod.hal.dynamixel_port import SDK_BAUDS
+    port = PortHandler("/dev/null")
+    rates = {9_600, 19_200, 38_400, 57_600, 115_200, 200_000, 230_400, 250_000, 400_000, 460_800, 500_000, 576_000,
+             921_600, 1_000_000, 1_152_000, 1_500_000, 2_000_000, 2_500_000, 3_000_000, 3_500_000, 4_000_000, 4_500_000}
+    assert {b for b in rates if port.getCFlagBaud(b) > 0} == SDK_BAUDS

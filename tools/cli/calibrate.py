@@ -25,7 +25,7 @@ from polypod.boards import MAX_OFFSET_DEG, write_calibration
 from polypod.boards.servos import SERVO_BAUDS
 from polypod.cli.common import add_board_options, argparse_hidden, load, number
 from polypod.hal.dynamixel_scan import (KNOWN_SERVO_WAIT_MS, Found, answer, combos, duplicate_text, duplicates,
-                                        find, patient, pings_only_text, recheck, taken)
+                                        find, not_a_bus, patient, pings_only_text, recheck, taken)
 
 # The threshold sits a quarter of the way from the standing reading to the lifted
 # one, as the paper's 50 counts do between "grounded < 5" and "suspended > 200": a
@@ -90,18 +90,40 @@ def _latency(device: str, default_ms: float) -> float:
     return float(lat) if lat is not None else default_ms
 
 
+# The USB adapters of Dynamixel buses, by USB vendor and product ID (None: any of the
+# vendor's): what a scan or a servo command without --port may open. Any other serial
+# port (a modem, a GPS, a UART, another robot's controller) is not polypod's to poke:
+# opening one raises its DTR and RTS lines and leaves it at 1 Mbps raw.
+ADAPTERS = {(0x0403, 0x6014): "FTDI FT232H (ROBOTIS U2D2)", (0x0403, 0x6001): "FTDI FT232R (USB2Dynamixel)",
+            (0x0403, 0x6015): "FTDI FT231X", (0x2F5D, None): "ROBOTIS (OpenRB, OpenCR, U2D2 PHB)"}
+
+
 def list_ports() -> list[str]:
     """The serial ports the system lists (USB adapters, UARTs), sorted."""
     from serial.tools import list_ports as lp
     return sorted(p.device for p in lp.comports())
 
 
+def serial_ports() -> list[tuple[str, str]]:
+    """(device, which Dynamixel adapter it is, or "" for a port that is none), sorted."""
+    from serial.tools import list_ports as lp
+    out = []
+    for p in lp.comports():
+        what = ADAPTERS.get((p.vid, p.pid)) or ADAPTERS.get((p.vid, None)) or ""
+        out.append((p.device, what))
+    return sorted(out)
+
+
 def _every_port() -> list[str]:
-    ports = list_ports()
-    if not ports:
-        raise CalibrationError("no serial port found: plug in the USB adapter (polypod servo find-port tells "
-                               "which it is), or give --port")
-    return ports
+    """The Dynamixel adapters plugged in (no other serial port is opened without --port)."""
+    ports = serial_ports()
+    adapters = [d for d, what in ports if what]
+    if not adapters:
+        others = [d for d, _ in ports]
+        raise CalibrationError("no Dynamixel USB adapter found" + (
+            f" (serial ports that are none: {', '.join(others)}, not opened: they are not known adapters)" if others
+            else "") + ": plug in the adapter (polypod servo find-port tells which it is), or give --port")
+    return adapters
 
 
 def find_port_cmd(args) -> int:
@@ -200,6 +222,10 @@ def _scan_port(args, device: str, expected: list, several: bool) -> int:
               file=sys.stderr)
     if several:
         print(f"{device}:")
+    bogus = not_a_bus(found, len(ids))
+    if bogus:
+        print(f"{device}: {bogus}: nothing listed; check that it is the servos' adapter and its wiring")
+        return 1
     missing = [j for j in expected if not any(f.id == j.id for f in found)]
     if not found:
         print(f"no servo answered on {device}: check the servos' power (the U2D2 does not supply it), "
