@@ -1,8 +1,32 @@
 """The tests run the installed `polypod` (plain or editable install), never the folders
 of the checkout by path: what they test is what a user gets."""
 import os
+import shutil
+import tempfile
 
 import pytest
+
+_RUNTIME = {}
+
+
+def pytest_configure(config):
+    """The tests never share a user's default paths: every run they start (in this process
+    or a child) serves its live state on a socket of the tests' own runtime folder, so a
+    `polypod run` or the service on the same machine neither meets them nor is met."""
+    runtime = tempfile.mkdtemp(prefix="polypod-tests-runtime-")      # 0700, this user's
+    _RUNTIME["saved"] = {k: os.environ.get(k) for k in ("XDG_RUNTIME_DIR", "RUNTIME_DIRECTORY")}
+    _RUNTIME["path"] = runtime
+    os.environ["XDG_RUNTIME_DIR"] = runtime
+    os.environ.pop("RUNTIME_DIRECTORY", None)
+
+
+def pytest_unconfigure(config):
+    for k, v in _RUNTIME.get("saved", {}).items():
+        if v is None:
+            os.environ.pop(k, None)
+        else:
+            os.environ[k] = v
+    shutil.rmtree(_RUNTIME.get("path", ""), ignore_errors=True)
 
 
 @pytest.fixture

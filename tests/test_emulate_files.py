@@ -57,3 +57,41 @@ def test_a_calibration_link_is_left_alone_and_its_own_copy_is_rewritten(tmp_path
     with VirtualRobot(board, emu_dir) as robot:                      # its own copy: rewritten at each start
         assert robot.port in (emu_dir / "mybot.toml").read_text()
     assert not any(name.endswith(".tmp") for name in os.listdir(emu_dir))
+
+
+def test_a_users_file_named_like_the_socket_is_never_removed(tmp_path, mybot):
+    emu_dir = tmp_path / "emu"
+    emu_dir.mkdir()
+    mine = emu_dir / "i2c.sock"
+    mine.write_text("my notes\n")
+    with pytest.raises(ValueError, match="is not an emulator's socket .is it yours.."):
+        with VirtualRobot(boards.load_board(str(mybot)), emu_dir):
+            pass
+    assert mine.read_text() == "my notes\n"
+
+
+def test_a_second_emulator_in_the_folder_is_refused_and_the_first_keeps_serving(tmp_path, mybot):
+    from polypod.hal.i2c_socket import SocketI2CBus
+    board = boards.load_board(str(mybot))
+    emu_dir = tmp_path / "emu"
+    with VirtualRobot(board, emu_dir) as first:
+        with pytest.raises(ValueError, match="another polypod emulate serves this folder"):
+            with VirtualRobot(board, emu_dir):
+                pass
+        bus = SocketI2CBus(str(first.socket_path))              # the first one's socket is still there, served
+        try:
+            assert bus.read_byte_data(0x5A, 0x5D) == 0x24
+        finally:
+            bus.close()
+    assert not (emu_dir / "i2c.sock").exists()                 # its own, removed at its stop
+
+
+def test_a_crashed_emulators_socket_is_taken_over(tmp_path, mybot):
+    import socket
+    emu_dir = tmp_path / "emu"
+    emu_dir.mkdir()
+    stale = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+    stale.bind(str(emu_dir / "i2c.sock"))                      # bound, never listening: nobody serves it
+    stale.close()
+    with VirtualRobot(boards.load_board(str(mybot)), emu_dir) as robot:
+        assert robot.socket_path.exists()

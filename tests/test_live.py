@@ -294,3 +294,13 @@ def test_values_from_the_run_are_shown_as_text_never_as_html(tmp_path, cli_env):
             driver.quit()
         stop(live)
         pub.close()
+
+
+def test_the_tests_own_runs_never_meet_a_users_default_socket():
+    """A user's `polypod run` serves /tmp/polypod-UID/live.sock or $XDG_RUNTIME_DIR/polypod;
+    the tests' runs serve in a runtime folder of the tests' own (conftest.py)."""
+    import tempfile
+    from polypod.firmware.publish import default_socket_path
+    path = default_socket_path()
+    assert path.startswith(os.path.join(tempfile.gettempdir(), "polypod-tests-runtime-"))
+    assert not path.startswith(f"/tmp/polypod-{os.getuid()}/")

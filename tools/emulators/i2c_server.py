@@ -11,6 +11,7 @@ import errno
 import json
 import os
 import socket
+import stat
 import threading
 
 from polypod.emulators import serve_promptly
@@ -28,20 +29,41 @@ class I2CSocketServer:
         self._stop = threading.Event()
 
     def __enter__(self) -> "I2CSocketServer":
-        if os.path.exists(self.path):
-            os.unlink(self.path)
+        self._clear_the_way()
         self._sock = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
         self._sock.bind(self.path)
+        st = os.stat(self.path)
+        self._mine = (st.st_dev, st.st_ino)       # at the stop, only this socket is removed
         self._sock.listen(8)
         self._sock.settimeout(0.2)
         threading.Thread(target=self._accept, name="i2c-server", daemon=True).start()
         return self
 
+    def _clear_the_way(self) -> None:
+        """Only a socket nobody serves any more (a crashed emulator's) is removed: a file of
+        the user's, or the socket another emulator still serves, is refused."""
+        if not os.path.lexists(self.path):
+            return
+        if not stat.S_ISSOCK(os.lstat(self.path).st_mode):
+            raise ValueError(f"{self.path} exists and is not an emulator's socket (is it yours?): polypod emulate "
+                             "removes nothing it did not make; give another --dir")
+        probe = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+        try:
+            probe.connect(self.path)
+        except OSError:
+            os.unlink(self.path)                  # nobody listens: what a crashed emulator left
+            return
+        finally:
+            probe.close()
+        raise ValueError(f"{self.path}: another polypod emulate serves this folder: stop it, or give another --dir")
+
     def __exit__(self, *exc) -> None:
         self._stop.set()
         self._sock.close()
         try:
-            os.unlink(self.path)
+            st = os.lstat(self.path)
+            if (st.st_dev, st.st_ino) == self._mine:
+                os.unlink(self.path)
         except FileNotFoundError:
             pass
 
