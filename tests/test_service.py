@@ -15,6 +15,7 @@ from pathlib import Path
 import pytest
 
 from polypod import boards
+from polypod.cli import main
 from polypod.cli import service as service_cmd
 from polypod.cli.sdnotify import Notifier
 
@@ -529,3 +530,39 @@ def test_status_reads_systemd_and_the_last_stop_from_the_journal(tmp_path, monke
     assert not active
     assert lines[0] == "polypod.service: failed (failed), result exit-code, last exit status 3, 4 automatic restarts"
     assert lines[-1] == "last stop: fault: Dynamixel bus dxl: gone (at 2026-12-18T14:05:01+0000)"
+
+
+@pytest.mark.parametrize("name", ["polypod.env", "virtual.env", "mybot.calibration.toml"])
+def test_a_board_named_like_a_file_of_etc_polypod_is_refused(tmp_path, fake_polypod, capsys, name):
+    board = tmp_path / name
+    board.write_text(boards.resolve("centipede8").read_text())
+    root = tmp_path / "root"
+    assert main(["service", "install", "--board", str(board), "--root", str(root), "--exec", str(fake_polypod)]) == 2
+    err = capsys.readouterr().err
+    assert "must be a NAME.toml file" in err and err.count("\n") == 1 and not root.exists()
+
+
+def test_an_empty_root_is_refused(fake_polypod, capsys, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert main(["service", "install", "--board", "centipede8", "--root", "", "--exec", str(fake_polypod)]) == 2
+    assert main(["service", "uninstall", "--root", ""]) == 2
+    assert "--root ''" in capsys.readouterr().err and list(tmp_path.iterdir()) == []
+
+
+def test_purge_never_crosses_into_another_file_system(tmp_path, fake_polypod, monkeypatch):
+    """A folder mounted inside /etc/polypod (a USB stick with the lab's boards, say) is
+    left whole: the purge stays on /etc's file system, as rm --one-file-system does."""
+    root = tmp_path / "root"
+    service_cmd.install(boards.resolve("centipede8"), root, str(fake_polypod))
+    mounted = root / "etc/polypod/lab"
+    (mounted / "boards").mkdir(parents=True)
+    (mounted / "boards" / "precious.toml").write_text("# the lab's\n")
+    (root / "etc/polypod/old").mkdir()
+    (root / "etc/polypod/old/x.toml").write_text("")
+    real = service_cmd.device_of
+    monkeypatch.setattr(service_cmd, "device_of",
+                        lambda p: real(p) + 1 if Path(p) == mounted or mounted in Path(p).parents else real(p))
+    report = service_cmd.uninstall(root, purge=True)
+    assert (mounted / "boards" / "precious.toml").read_text() == "# the lab's\n"
+    assert not (root / "etc/polypod/polypod.env").exists() and not (root / "etc/polypod/old").exists()
+    assert any("left" in line and str(mounted) in line and "another file system is mounted" in line for line in report)

@@ -157,6 +157,13 @@ def install_cmd(args) -> int:
     from polypod.boards import load_board, resolve
     board_src = resolve(args.board)
     load_board(str(board_src))  # refuse a board that does not load before touching anything
+    if board_src.suffix != ".toml" or board_src.name.endswith(".calibration.toml"):
+        # /etc/polypod also holds polypod.env, virtual.env and the calibration: a board by one
+        # of those names would be written over (or over it), and the unit could not start
+        raise InstallError(f"{board_src}: the board copied to {ETC_POLYPOD} must be a NAME.toml file (not a "
+                           f".calibration.toml, nor {ENV_NAME} or {VIRTUAL_ENV}): rename it, e.g. mybot.toml")
+    if not args.root:
+        raise InstallError("--root '': give the folder to install into (/ for this machine)")
     root = Path(args.root)
     real = root.resolve() == Path("/")
     if real and os.geteuid() != 0:
@@ -318,6 +325,8 @@ def _run(cmd: list[str], check: bool = True) -> subprocess.CompletedProcess:
 
 # ---------------------------------------------------------------- uninstall
 def uninstall_cmd(args) -> int:
+    if not args.root:
+        raise InstallError("--root '': give the folder to remove from (/ for this machine)")
     root = Path(args.root)
     real = root.resolve() == Path("/")
     if real and os.geteuid() != 0:
@@ -325,6 +334,33 @@ def uninstall_cmd(args) -> int:
     for line in uninstall(root, real=real, virtual_only=args.virtual, purge=args.purge):
         print(line)
     return 0
+
+
+def device_of(path) -> int:
+    return os.lstat(path).st_dev
+
+
+def remove_tree(top: Path) -> list[Path]:
+    """Remove `top` and what is under it on its own file system, never following a link;
+    a folder with another file system mounted on it is left whole (rm --one-file-system).
+    Returns the mount points left (the folders above them stay too)."""
+    dev, left, walked = device_of(top), [], []
+    for folder, dirs, files in os.walk(top, topdown=True):
+        walked.append(Path(folder))
+        for d in list(dirs):
+            path = Path(folder, d)
+            if path.is_symlink():
+                dirs.remove(d)
+                files.append(d)                  # the link itself goes, never what it points at
+            elif device_of(path) != dev:
+                dirs.remove(d)
+                left.append(path)
+        for name in files:
+            os.unlink(Path(folder, name))
+    for folder in reversed(walked):              # deepest first
+        if not any(folder.iterdir()):
+            folder.rmdir()
+    return left
 
 
 def uninstall(root: Path, real: bool = False, virtual_only: bool = False, purge: bool = False) -> list[str]:
@@ -347,8 +383,10 @@ def uninstall(root: Path, real: bool = False, virtual_only: bool = False, purge:
         dropins.rmdir()
     etc = inside(root, ETC_POLYPOD)
     if purge and not virtual_only and etc.is_dir() and not etc.is_symlink():
-        shutil.rmtree(etc)
-        report.append(f"removed {etc} (board, calibration, environment)")
+        left = remove_tree(etc)
+        report.append(f"removed {etc} (board, calibration, environment)" if not left else
+                      f"emptied {etc} but left " + ", ".join(map(str, left)) + ": another file system is mounted "
+                      "there (unmount it, then --purge again)")
     elif etc.is_dir() and not virtual_only:
         report.append(f"kept {etc} (your board, calibration and polypod.env; --purge removes them)")
     if real:
