@@ -304,3 +304,20 @@ def test_the_tests_own_runs_never_meet_a_users_default_socket():
     path = default_socket_path()
     assert path.startswith(os.path.join(tempfile.gettempdir(), "polypod-tests-runtime-"))
     assert not path.startswith(f"/tmp/polypod-{os.getuid()}/")
+
+
+def test_a_live_socket_served_by_another_user_is_ignored(monkeypatch):
+    """Hostile input 3: a socket another local user made in /tmp/polypod-UID must not feed
+    the operator's page: the serving process's user is asked of the kernel (SO_PEERCRED)."""
+    import socket as so
+    from polypod.cli import live as live_cmd
+    assert {0, os.getuid()} <= live_cmd.trusted_uids()
+    a, b = so.socketpair(so.AF_UNIX, so.SOCK_SEQPACKET)
+    try:
+        assert live_cmd.untrusted_peer(a) == ""                       # this user's own run
+        monkeypatch.setattr(live_cmd, "trusted_uids", lambda: {os.getuid() + 1})
+        why = live_cmd.untrusted_peer(a)
+        assert f"served by user ID {os.getuid()} (process {os.getpid()})" in why and "not by you" in why
+    finally:
+        a.close()
+        b.close()

@@ -75,19 +75,49 @@ def sources(args) -> list[str]:
     return args.sources or list(dict.fromkeys([SERVICE_SOCKET, default_socket_path()]))
 
 
+def trusted_uids() -> set[int]:
+    """Whose run this page may show: this user's, root's and the service user's (`polypod`)."""
+    import os
+    import pwd
+    uids = {os.getuid(), 0}
+    try:
+        uids.add(pwd.getpwnam("polypod").pw_uid)
+    except KeyError:
+        pass
+    return uids
+
+
+def untrusted_peer(sock) -> str:
+    """Why the process serving a connected live socket is not one to listen to, or "": a
+    socket in a folder another local user could create (/tmp/polypod-UID) must not let that
+    user feed the operator's page (the run itself refuses such a folder)."""
+    pid, uid, _ = struct.unpack("3i", sock.getsockopt(socket.SOL_SOCKET, socket.SO_PEERCRED, struct.calcsize("3i")))
+    if uid in trusted_uids():
+        return ""
+    return f"it is served by user ID {uid} (process {pid}), not by you, root or the polypod service"
+
+
 async def follow(hub: Hub, paths: list[str]) -> None:
     """Read the first run that answers; when it ends, wait for the next one."""
     loop = asyncio.get_running_loop()
+    ignored: set[str] = set()
     while True:
         sock = None
         for path in paths:
             candidate = socket.socket(socket.AF_UNIX, socket.SOCK_SEQPACKET | socket.SOCK_NONBLOCK)
             try:
                 await loop.sock_connect(candidate, path)
-                sock = candidate
-                break
             except OSError:
                 candidate.close()
+                continue
+            why = untrusted_peer(candidate)
+            if not why:
+                sock = candidate
+                break
+            candidate.close()
+            if path not in ignored:
+                ignored.add(path)
+                log.warning("polypod live: ignoring %s: %s", path, why)
         if sock is None:
             await asyncio.sleep(RECONNECT_S)
             continue

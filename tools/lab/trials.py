@@ -166,42 +166,65 @@ def typed_displacement(text: str, body_length_m: float) -> tuple[float, str]:
     return metres, ("typed in body lengths" if unit == "bl" else "typed in metres")
 
 
+MAX_TRACKING_BYTES = 16 * 2 ** 20     # a trial's track at 1 kHz for an hour is a few tens of MB less than this
+
+
 def track_displacement(path, since_unix_s: float) -> tuple[float, str]:
     """(metres, how) from a tracking file: a CSV whose header names `time_s` and `x_m`
     (other columns are ignored, lines starting with # too), one row per sample of the
     trial just walked, times increasing; the displacement is x_m at the last sample less
-    x_m at the first. A file not written since the trial began is refused (the last trial's)."""
+    x_m at the first. A file not written since the trial began is refused (the last
+    trial's), and so is anything but a regular file (a FIFO would hang the trial) or one
+    larger than MAX_TRACKING_BYTES; the rows are read one at a time, never all at once."""
     import csv
+    import stat
     path = Path(path)
     fix = "write this trial's track there (time_s,x_m) and press Enter, or type the displacement"
     try:
-        if path.stat().st_mtime < since_unix_s:
+        st = path.stat()
+        if not stat.S_ISREG(st.st_mode):
+            raise ValueError(f"tracking file {path} is not a regular file (a FIFO, a device, a folder?); {fix}")
+        if st.st_size > MAX_TRACKING_BYTES:
+            raise ValueError(f"tracking file {path} is {st.st_size / 2 ** 20:.0f} MB, more than one trial's track "
+                             f"could be ({MAX_TRACKING_BYTES // 2 ** 20} MB); {fix}")
+        if st.st_mtime < since_unix_s:
             raise ValueError(f"tracking file {path} was last written before this trial began; {fix}")
         with open(path, newline="", encoding="utf-8") as f:
-            rows = list(csv.DictReader(line for line in f if not line.lstrip().startswith("#")))
+            first, last, count = _track_ends(csv.DictReader(line for line in f if not line.lstrip().startswith("#")),
+                                             path, fix)
     except OSError as e:
         raise ValueError(f"tracking file {path}: cannot read it ({e.strerror or e}); {fix}") from None
     except (UnicodeDecodeError, csv.Error) as e:
         raise ValueError(f"tracking file {path}: not a CSV file ({e}); {fix}") from None
-    if not rows or not {"time_s", "x_m"} <= set(rows[0]):
-        raise ValueError(f"tracking file {path}: no header naming time_s and x_m, or no rows; {fix}")
-    samples = []
+    if count < 2:
+        raise ValueError(f"tracking file {path}: one sample; a track needs at least two; {fix}")
+    metres = last[1] - first[1]
+    if abs(metres) > MAX_DISPLACEMENT_M:
+        raise ValueError(f"tracking file {path}: x_m moves {metres:g} m: more than {MAX_DISPLACEMENT_M:g} m; {fix}")
+    return metres, f"tracking file {path}: {count} samples over {last[0] - first[0]:.2f} s"
+
+
+def _track_ends(rows, path, fix) -> tuple[tuple[float, float], tuple[float, float], int]:
+    """The first and last (time_s, x_m) of the rows, and how many, each row checked."""
+    first = last = None
+    count = 0
     for n, row in enumerate(rows, 2):
+        if count == 0 and not {"time_s", "x_m"} <= set(row):
+            break
         try:
             t_s, x_m = float(row["time_s"]), float(row["x_m"])
         except (TypeError, ValueError):
             raise ValueError(f"tracking file {path}: line {n}: time_s {row['time_s']!r} or x_m {row['x_m']!r} is "
                              f"not a number; {fix}") from None
-        if not (math.isfinite(t_s) and math.isfinite(x_m)) or (samples and t_s <= samples[-1][0]):
+        if not (math.isfinite(t_s) and math.isfinite(x_m)) or (last and t_s <= last[0]):
             raise ValueError(f"tracking file {path}: line {n}: time_s {t_s:g} does not follow the line before or a "
                              f"value is not finite; {fix}")
-        samples.append((t_s, x_m))
-    if len(samples) < 2:
-        raise ValueError(f"tracking file {path}: one sample; a track needs at least two; {fix}")
-    metres = samples[-1][1] - samples[0][1]
-    if abs(metres) > MAX_DISPLACEMENT_M:
-        raise ValueError(f"tracking file {path}: x_m moves {metres:g} m: more than {MAX_DISPLACEMENT_M:g} m; {fix}")
-    return metres, f"tracking file {path}: {len(samples)} samples over {samples[-1][0] - samples[0][0]:.2f} s"
+        first = first or (t_s, x_m)
+        last = (t_s, x_m)
+        count += 1
+    if not count:
+        raise ValueError(f"tracking file {path}: no header naming time_s and x_m, or no rows; {fix}")
+    return first, last, count
 
 
 def _ask(text: str, at_end: str) -> str:
