@@ -84,14 +84,33 @@ class Container:
                                       "--rlimit=MEMLOCK=infinity"],
                                      stdin=subprocess.DEVNULL, stdout=self.log, stderr=subprocess.STDOUT)
         self.leader = None
+        self.log_path = log
+        try:
+            self._boot()
+        except BaseException:
+            self.close()              # a container that did not come up is stopped, never left running
+            raise
+
+    def _boot(self) -> None:
         t_end = time.monotonic() + 120
         while time.monotonic() < t_end and self.leader is None:
-            assert self.proc.poll() is None, Path(log).read_text()[-3000:]
+            assert self.proc.poll() is None, Path(self.log_path).read_text()[-3000:]
             self.leader = self._init()
             time.sleep(0.2)
         assert self.leader, "systemd-nspawn started no container"
-        state = self.sh("systemctl is-system-running --wait", check=False, timeout=180).stdout.strip()
-        assert state in ("running", "degraded"), (state, self.sh("systemctl --failed", check=False).stdout)
+        # On a machine that never ran a container, systemd inside can take a while to open
+        # its bus: until then `systemctl` answers nothing on stdout (it cannot connect) and
+        # says why on stderr. Ask again until it names a state.
+        t_end = time.monotonic() + 240
+        while True:
+            done = self.sh("systemctl is-system-running --wait", check=False, timeout=180)
+            state = done.stdout.strip()
+            if state or time.monotonic() > t_end:
+                break
+            time.sleep(1.0)
+        assert state in ("running", "degraded"), (
+            state, done.stderr[-1000:], self.sh("systemctl --failed", check=False).stdout,
+            Path(self.log_path).read_text(errors="replace")[-3000:])
 
     def _init(self) -> int | None:
         """The container's PID 1 (systemd), once nspawn's own children have handed over to it."""
@@ -157,10 +176,12 @@ class Container:
             try:
                 self.proc.wait(timeout=60)
             except subprocess.TimeoutExpired:
-                os.kill(self.leader, signal.SIGKILL)    # the container's init: its whole PID namespace goes
+                if self.leader:
+                    os.kill(self.leader, signal.SIGKILL)    # the container's init: its whole PID namespace goes
                 self.proc.kill()
                 self.proc.wait()
-        self.log.close()
+        if not self.log.closed:
+            self.log.close()
 
 
 @pytest.fixture(scope="module")
@@ -172,7 +193,11 @@ def robot(tmp_path_factory):
     root = tmp / "root"
     subprocess.run(["cp", "-a", "--reflink=auto", str(base), str(root)], check=True, timeout=600)
     _wheels(root / "opt/wheels")
-    ct = Container(root, tmp / "console.log")
+    try:
+        ct = Container(root, tmp / "console.log")     # (stopped by itself if it does not come up)
+    except BaseException:
+        shutil.rmtree(root, ignore_errors=True)
+        raise
     try:
         ct.sh("python3 -m venv /opt/polypod && /opt/polypod/bin/pip install -q --no-index --find-links /opt/wheels "
               "'polypod[live]'", timeout=600)
