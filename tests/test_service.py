@@ -566,3 +566,21 @@ def test_purge_never_crosses_into_another_file_system(tmp_path, fake_polypod, mo
     assert (mounted / "boards" / "precious.toml").read_text() == "# the lab's\n"
     assert not (root / "etc/polypod/polypod.env").exists() and not (root / "etc/polypod/old").exists()
     assert any("left" in line and str(mounted) in line and "another file system is mounted" in line for line in report)
+
+
+def test_status_cuts_a_huge_journal_line_and_never_waits_on_a_hung_journalctl(tmp_path, monkeypatch):
+    bindir = tmp_path / "bin"
+    bindir.mkdir()
+    (bindir / "systemctl").write_text("#!/bin/sh\nprintf 'LoadState=loaded\\nActiveState=active\\nSubState=running\\n'\n")
+    (bindir / "journalctl").write_text(
+        "#!/bin/sh\nprintf '2026-12-18T14:05:01+0000 vm polypod[80]: summary: 1 cycle, stop: fault: '\n"
+        "head -c 2000000 /dev/zero | tr '\\000' x\necho\n")            # a 2 MB reason
+    for p in bindir.iterdir():
+        p.chmod(0o755)
+    monkeypatch.setenv("PATH", f"{bindir}:/usr/bin:/bin")
+    lines, _ = service_cmd.status()
+    assert len(lines[-1]) < 400 and lines[-1].endswith("(2000007 characters, see journalctl) (at 2026-12-18T14:05:01+0000)")   # "fault: " and the x's
+    (bindir / "journalctl").write_text("#!/bin/sh\nsleep 60\n")
+    monkeypatch.setattr(service_cmd, "COMMAND_TIMEOUT_S", 0.5)
+    with pytest.raises(service_cmd.InstallError, match="did not finish within 0.5 s"):
+        service_cmd.status()

@@ -311,11 +311,18 @@ def _user_exists(name: str) -> bool:
         return False
 
 
+COMMAND_TIMEOUT_S = 30        # systemctl, journalctl, useradd: a hung one is said, not waited on for ever
+SHOWN_CHARS = 300             # a reason quoted from the journal: one line an operator can read
+
+
 def _run(cmd: list[str], check: bool = True) -> subprocess.CompletedProcess:
     try:
-        done = subprocess.run(cmd, capture_output=True, text=True)
+        done = subprocess.run(cmd, capture_output=True, text=True, timeout=COMMAND_TIMEOUT_S, errors="replace")
     except FileNotFoundError:
         raise InstallError(f"{cmd[0]}: command not found; install it or create the user {USER} by hand") from None
+    except subprocess.TimeoutExpired:
+        raise InstallError(f"{' '.join(cmd)} did not finish within {COMMAND_TIMEOUT_S} s: is systemd (or the journal) "
+                           "hung? Try it by hand") from None
     if check and done.returncode != 0:
         why = (done.stderr or done.stdout).strip().splitlines()
         raise InstallError(f"{' '.join(cmd)} failed ({why[-1] if why else 'exit ' + str(done.returncode)}); "
@@ -455,5 +462,13 @@ def last_stop() -> str:
             when, reason = m.groups()
     if reason is None:
         return "none in the journal (journalctl -u polypod)" if done.returncode == 0 else \
-            f"the journal cannot be read ({(done.stderr or '').strip() or 'journalctl failed'})"
-    return f"{reason} (at {when})"
+            f"the journal cannot be read ({_clip((done.stderr or '').strip()) or 'journalctl failed'})"
+    return f"{_clip(reason)} (at {when})"
+
+
+def _clip(text: str) -> str:
+    """A journal text for one line: control characters escaped, a long one cut, saying so."""
+    from polypod.boards.schema import one_line
+    n = len(text)
+    text = one_line(text[:SHOWN_CHARS])
+    return text if n <= SHOWN_CHARS else text + f"... ({n} characters, see journalctl)"
