@@ -317,3 +317,23 @@ def test_a_trial_on_the_robot_is_the_same_trial_on_another_port_but_not_with_oth
         != keys["usb0"]                                        # a new calibration is a new trial
     simulated = [trial_key(Trial(str(tmp_path / n / "robot.toml"), "flat", 0, 2, "open:10")) for n in ("usb0", "usb1")]
     assert simulated[0] != simulated[1]                        # a simulator's trial keeps the whole file
+
+
+def test_a_tampered_record_that_adds_up_but_walks_1e300_m_is_refused(tmp_path):
+    """Hostile input 14: displacement and speed consistent with each other, and absurd."""
+    from polypod.lab.runner import HEADER, read_results
+    rec = {"key": "a" * 64, "trial": {"sim": "hardware", "cycles": 2.0}, "speed_blc": 1e300 / 0.48 / 2,
+           "gamma_mean": 0.5, "a_v_deg_mean": 20.0, "cycle_points": [[0.5, None, 20.0], [0.5, None, 20.0]],
+           "stalls": 0, "sim_s": 2.4, "hardware": {"displacement_m": 1e300, "measured": "typed in metres",
+                                                   "body_length_m": 0.48}}
+    path = tmp_path / "r.jsonl"
+    path.write_text(json.dumps(HEADER) + "\n" + json.dumps(rec) + "\n")
+    with pytest.raises(ValueError, match="hardware.displacement_m 1e.300 or body_length_m 0.48 is beyond 100 m"):
+        read_results(path)
+
+
+def test_a_long_typed_answer_is_not_echoed_whole():
+    from polypod.lab.trials import typed_displacement
+    with pytest.raises(ValueError) as e:
+        typed_displacement("z" * 10_000_000, 0.48)
+    assert len(str(e.value)) < 200 and "(10000000 characters)" in str(e.value)

@@ -209,6 +209,10 @@ def _robot_problem(rec: dict, robot) -> str:
     d, bl, cycles = robot.get("displacement_m"), robot.get("body_length_m"), len(rec["cycle_points"])
     if not (_is_number(d) and _is_number(bl) and bl > 0 and cycles):
         return "hardware.displacement_m or body_length_m is not a number (> 0 a length), or it has no cycles"
+    from polypod.lab.trials import MAX_DISPLACEMENT_M
+    if abs(d) > MAX_DISPLACEMENT_M or bl > MAX_DISPLACEMENT_M:
+        return (f"hardware.displacement_m {show(d)} or body_length_m {show(bl)} is beyond {MAX_DISPLACEMENT_M:g} m, "
+                "which no trial on a robot walks (what a typed or tracked displacement may be)")
     if not (_is_number(rec["speed_blc"]) and math.isclose(rec["speed_blc"], d / bl / cycles, rel_tol=1e-9,
                                                           abs_tol=1e-12)):
         return f"speed_blc {show(rec['speed_blc'])} is not its displacement in body lengths a cycle"

@@ -154,15 +154,21 @@ def walk_on_robot(t: Trial, log):
     return board, result, time.monotonic() - t0, started_unix_s
 
 
+def _shown(text: str, limit: int = 40) -> str:
+    """What the operator typed, for a one-line message: quoted, and cut if long."""
+    text = text.strip()
+    return repr(text) if len(text) <= limit else repr(text[:limit]) + f"... ({len(text)} characters)"
+
+
 def typed_displacement(text: str, body_length_m: float) -> tuple[float, str]:
     """(metres, how) of what the operator typed: metres ("0.12", "0.12m") or body lengths ("0.5bl")."""
     m = _TYPED.fullmatch(text.strip())
     if not m:
-        raise ValueError(f"{text.strip()!r} is not a displacement: type metres (0.12) or body lengths (0.5bl)")
+        raise ValueError(f"{_shown(text)} is not a displacement: type metres (0.12) or body lengths (0.5bl)")
     value, unit = float(m.group(1)), (m.group(2) or "m").lower()
     metres = value * body_length_m if unit == "bl" else value
     if abs(metres) > MAX_DISPLACEMENT_M:
-        raise ValueError(f"{text.strip()} is {metres:g} m: give at most {MAX_DISPLACEMENT_M:g} m either way")
+        raise ValueError(f"{_shown(text)} is {metres:g} m: give at most {MAX_DISPLACEMENT_M:g} m either way")
     return metres, ("typed in body lengths" if unit == "bl" else "typed in metres")
 
 
@@ -301,7 +307,7 @@ class OnTheRobot:
                 raise Stop
             if answer == "" or answer in allowed:
                 return answer
-            _say(f"  {answer!r}: press Enter or type one of {', '.join(allowed)}")
+            _say(f"  {_shown(answer)}: press Enter or type one of {', '.join(allowed)}")
 
     def _trial(self, t: Trial, number: int) -> Outcome | None:
         board, result, walk_s, started = walk_on_robot(t, self.log)
