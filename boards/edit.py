@@ -22,7 +22,8 @@ def set_joint_limits(text: str, path: str, limits_deg: dict[str, tuple[float, fl
     the file wrote them. Only the value is replaced: a comment after it stays, shifted
     so it starts where it did when the new value is no longer. A joint written other
     than as a `[joints.NAME]` table with one key a line is a BoardError naming it."""
-    lines = text.splitlines(keepends=True)
+    # lines end at "\n" alone (TOML's), not wherever str.splitlines would (U+2028 in a comment)
+    lines = re.findall(r"[^\n]*\n|[^\n]+$", text)
     section, old, done = None, {}, set()
     for k, line in enumerate(lines):
         header = _HEADER.match(line)

@@ -206,3 +206,21 @@ def test_the_limits_edit_replaces_two_values_and_keeps_comments_and_their_column
     with pytest.raises(BoardError, match=r"b.toml: joints.leg_yaw_1.min_deg: not found"):
         set_joint_limits("[joints]\nleg_yaw_1 = { min_deg = -45.0, max_deg = 45.0 }\n", "b.toml",
                          {"leg_yaw_1": (-40.0, 40.0)})
+
+
+def test_the_limits_edit_keeps_a_crlf_board_crlf_and_a_comment_with_a_line_separator_whole():
+    """Hostile input 14: only "\\n" ends a TOML line; U+2028 inside a comment is text."""
+    from polypod.boards.edit import set_joint_limits
+    text = ("[joints.leg_lift_1]\r\nmodel = \"ax12a\"\r\nmin_deg = -75.0\r\n"
+            "max_deg = 75.0  # was\u2028max_deg = 90 before the drum\r\n")
+    new, old = set_joint_limits(text, "b.toml", {"leg_lift_1": (-70.0, 71.0)})
+    assert new == ("[joints.leg_lift_1]\r\nmodel = \"ax12a\"\r\nmin_deg = -70.0\r\n"
+                   "max_deg = 71.0  # was\u2028max_deg = 90 before the drum\r\n")
+    assert old == {"leg_lift_1": ("-75.0", "75.0")}
+
+
+def test_write_atomic_keeps_the_texts_own_line_ends(tmp_path):
+    from polypod.boards.files import write_atomic
+    path = tmp_path / "b.toml"
+    write_atomic(path, "a = 1\r\nb = 2\r\n")
+    assert path.read_bytes() == b"a = 1\r\nb = 2\r\n"

@@ -661,7 +661,8 @@ def range_cmd(args) -> int:
     if bad:
         return _nothing_written(bad)
     path = Path(board.path)
-    text, old = set_joint_limits(path.read_text(encoding="utf-8"), str(path), limits)
+    # the bytes as they are: a CRLF board stays CRLF (read_text would turn it into LF)
+    text, old = set_joint_limits(path.read_bytes().decode("utf-8"), str(path), limits)
     try:
         build_board(tomllib.loads(text), str(path))     # the loader's own checks (the servo's range)
     except BoardError as e:
