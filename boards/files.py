@@ -77,7 +77,8 @@ def write_atomic(path: str | os.PathLike, text: str) -> None:
         return
     check_output(path)
     path = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    # (the temp name cut so that it fits a file name where the file's own name does)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name[:200]}.", suffix=".tmp")
     try:
         with os.fdopen(fd, "w", encoding="utf-8", newline="") as f:     # the text's own line ends
             f.write(text)

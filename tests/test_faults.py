@@ -2,6 +2,7 @@
 out mid-run (the emulator closes the pty's master side), the I2C bus gone, telemetry
 that cannot be written; a stop request is honoured in every phase."""
 import json
+import os
 import re
 import threading
 import time
@@ -487,3 +488,25 @@ def test_an_xl430_silent_for_one_second_is_a_fault_as_an_ax12a_is(robot, tmp_pat
     code, out, (_, cycles, summary) = run_hardware(path, tmp_path, capsys)
     assert code == 3, out.err
     assert "body_yaw_2 (ID 21" in summary["stop_reason"] and "has not answered for" in summary["stop_reason"]
+
+
+@pytest.mark.parametrize("sock, says", [
+    ("LONG", "longer than a Unix socket's path can be (107)"),
+    ("TEL", "is the --telemetry file"),
+    ("PKG", "is inside the installed polypod package"),
+])
+def test_a_live_socket_that_cannot_be_is_refused_at_start(tmp_path, capsys, sock, says):
+    from polypod import boards as b
+    from polypod.cli import main
+    tel = tmp_path / "run.jsonl"
+    path = {"LONG": str(tmp_path / ("s" * 120)), "TEL": str(tel), "PKG": str(b.BOARDS_DIR / "x.sock")}[sock]
+    assert main(["run", "--cycles", "1", "--telemetry", str(tel), "--live-socket", path]) == 2
+    err = capsys.readouterr().err
+    assert says in err and err.count("\n") == 1 and not tel.exists() and not os.path.lexists(b.BOARDS_DIR / "x.sock")
+
+
+def test_a_board_copy_with_a_long_name_is_written(tmp_path):
+    """A 250-byte file name fits (255): the atomic writer's temporary name must fit as well."""
+    from polypod.cli import main
+    dst = tmp_path / ("b" * 245 + ".toml")
+    assert main(["board", "copy", "centipede8", str(dst)]) == 0 and dst.is_file()

@@ -78,6 +78,29 @@ def _notifier():
     return Notifier.from_env()
 
 
+MAX_SOCKET_PATH_BYTES = 107     # sun_path: 108 bytes with its terminating zero (unix(7))
+
+
+def check_live_socket(args) -> None:
+    """--live-socket refused at start, one line: longer than a Unix socket path can be, one
+    of the run's files, or inside the installed package."""
+    path = args.live_socket
+    if not path or path == "off":
+        return
+    if len(os.fsencode(path)) > MAX_SOCKET_PATH_BYTES:
+        raise ValueError(f"--live-socket {path[:60]}...: {len(os.fsencode(path))} bytes, longer than a Unix socket's "
+                         f"path can be ({MAX_SOCKET_PATH_BYTES}): give a shorter path")
+    from polypod.cli.common import _inside, _same_file, package_folders
+    for option, other in (("--telemetry", args.telemetry), ("--record", args.record), ("--video", args.video),
+                          ("--snapshot", args.snapshot)):
+        if other and (_same_file(path, other) or os.path.abspath(path) == os.path.abspath(other)):
+            raise ValueError(f"--live-socket {path} is the {option} file: give each its own path")
+    inside = next((f for f in package_folders() if _inside(path, f)), None)
+    if inside:
+        raise ValueError(f"--live-socket {path} is inside the installed polypod package ({inside}): give a path "
+                         "of your own")
+
+
 def _publisher(path: str | None, log):
     """The live state's socket; one warning and none when it cannot open: the robot walks."""
     from polypod.firmware.publish import Publisher, PublishError, default_socket_path
@@ -119,6 +142,7 @@ def run(args) -> int:
     refuse_overwrite({"--telemetry": args.telemetry, "--record": args.record, "--video": args.video,
                       "--snapshot": args.snapshot},
                      {**board_inputs(board), "terrain file": spec[5:] if spec.startswith("file:") else None})
+    check_live_socket(args)
     log = setup_logging(args.log_level, cycles_to_stderr=args.json)
     controller = make_controller(board, args.controller)
     video.prepare(args)
