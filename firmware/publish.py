@@ -63,9 +63,12 @@ def _own_folder(folder: Path) -> None:
 
 
 class Publisher:
-    def __init__(self, path: str, state_hz: float = STATE_HZ):
+    def __init__(self, path: str, state_hz: float = STATE_HZ, log=None):
+        """`log`: where a record too large to serve is said (once a kind)."""
         self.path = str(path)
         self.state_hz = state_hz
+        self.log = log
+        self.oversized: set[str] = set()
         self.every_ticks = 1
         self.next_k = 0
         self.sent = self.dropped = 0
@@ -132,6 +135,12 @@ class Publisher:
             data = json.dumps(_clean(rec), separators=(",", ":")).encode()
         if len(data) > MAX_MESSAGE_BYTES:
             self.dropped += 1
+            if kind not in self.oversized:       # said once a kind: the page and Foxglove miss it
+                self.oversized.add(kind)
+                if self.log:
+                    self.log.warning("live state: a %s record of %d bytes is over the %d a message carries: not "
+                                     "served (the telemetry and the recording keep it)", kind, len(data),
+                                     MAX_MESSAGE_BYTES)
             return
         if kind == "header":
             self._header = data
@@ -146,8 +155,9 @@ class Publisher:
             except OSError:          # none waiting (BlockingIOError), or the listener is gone
                 return
             if len(self._clients) >= MAX_CLIENTS:
-                client.close()
-                continue
+                # the newest page wins: clients that connect and wait (never reading) must
+                # not lock the operator's page out of the run
+                self._close_client(next(iter(self._clients)))
             client.setblocking(False)
             try:
                 client.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, CLIENT_SNDBUF_BYTES)

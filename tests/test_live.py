@@ -321,3 +321,61 @@ def test_a_live_socket_served_by_another_user_is_ignored(monkeypatch):
     finally:
         a.close()
         b.close()
+
+
+def test_a_full_socket_takes_the_newest_page_and_an_oversized_record_is_said(tmp_path):
+    """Hostile input 14: eight clients that connect and wait no longer lock the operator's
+    page out of the run (the oldest goes), and a record too large to serve is said once."""
+    import logging
+    from polypod.firmware import publish
+
+    class Lines(logging.Handler):
+        def __init__(self):
+            super().__init__()
+            self.lines = []
+
+        def emit(self, record):
+            self.lines.append(record.getMessage())
+    log = logging.getLogger("polypod.test.publish")
+    handler = Lines()
+    log.addHandler(handler)
+    pub = Publisher(live_socket(tmp_path), log=log)
+    idle = []
+    for _ in range(publish.MAX_CLIENTS):
+        s = socket.socket(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+        s.connect(pub.path)
+        idle.append(s)
+    pub.send("header", {"board": "b"})
+    pub.state(0, {"t_s": 0.0})                         # accepts the eight
+    page = socket.socket(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+    page.connect(pub.path)
+    page.settimeout(5)
+    pub.state(20, {"t_s": 0.2})
+    assert pub.clients == publish.MAX_CLIENTS
+    assert json.loads(page.recv(65536)) == {"type": "header", "board": "b"}
+    assert json.loads(page.recv(65536))["t_s"] == 0.2
+    idle[0].settimeout(5)
+    assert [m for m in iter(lambda: idle[0].recv(65536), b"")][-1:] != []   # the oldest: served, then closed
+    for _ in range(3):
+        pub.send("cycle", {"pad": "x" * 70000})
+    assert [line for line in handler.lines if "over the 60000 a message carries" in line] == [
+        "live state: a cycle record of 70025 bytes is over the 60000 a message carries: not served (the telemetry "
+        "and the recording keep it)"]
+    pub.close()
+    for s in [*idle, page]:
+        s.close()
+
+
+def test_a_request_aiohttp_cannot_parse_is_one_log_line():
+    import logging
+    from polypod.cli.live import OneLineErrors
+    try:
+        raise ValueError("Got more than 8190 bytes (9000) when reading Header value is too long.\n" + "x" * 9000)
+    except ValueError:
+        import sys
+        record = logging.LogRecord("aiohttp.server", logging.ERROR, __file__, 1, "Error handling request", (),
+                                   sys.exc_info())
+    assert OneLineErrors().filter(record)
+    text = logging.Formatter().format(record)
+    assert "\n" not in text and "Traceback" not in text and len(text) < 300
+    assert text.startswith("polypod live: refused a request: ValueError: Got more than 8190 bytes")

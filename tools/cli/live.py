@@ -210,8 +210,22 @@ def check_bind(bind: str) -> bool:
         raise ValueError(f"--bind {bind!r}: give an IP address, e.g. 127.0.0.1 or 0.0.0.0") from None
 
 
+class OneLineErrors(logging.Filter):
+    """aiohttp logs a request it cannot parse (a header line over 8190 bytes, say) with a
+    traceback, once per request: here it is one line, the request refused all the same."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        if record.exc_info and record.exc_info[1] is not None:
+            e = record.exc_info[1]
+            text = " ".join(str(e).split())
+            record.msg, record.args = f"polypod live: refused a request: {type(e).__name__}: {text[:200]}", ()
+            record.exc_info = record.exc_text = None
+        return True
+
+
 async def serve(args, token: str | None) -> None:
     from aiohttp import web
+    logging.getLogger("aiohttp.server").addFilter(OneLineErrors())
     hub = Hub()
     runner = web.AppRunner(make_app(hub, token, args.port), shutdown_timeout=1.0)
     await runner.setup()

@@ -107,7 +107,7 @@ def _publisher(path: str | None, log):
     if path == "off":
         return None
     try:
-        return Publisher(path or default_socket_path())
+        return Publisher(path or default_socket_path(), log=log)
     except PublishError as e:
         log.warning("%s; walking without live state", e)
         return None
