@@ -584,3 +584,15 @@ def test_status_cuts_a_huge_journal_line_and_never_waits_on_a_hung_journalctl(tm
     monkeypatch.setattr(service_cmd, "COMMAND_TIMEOUT_S", 0.5)
     with pytest.raises(service_cmd.InstallError, match="did not finish within 0.5 s"):
         service_cmd.status()
+
+
+def test_an_env_file_that_links_out_of_the_root_is_never_read_into_it(tmp_path, fake_polypod, capsys):
+    outside = tmp_path / "host.env"
+    outside.write_text("SECRET=the host's\n")
+    root = tmp_path / "root"
+    (root / "etc/polypod").mkdir(parents=True)
+    (root / "etc/polypod/polypod.env").symlink_to(outside)
+    assert main(["service", "install", "--board", "centipede8", "--root", str(root), "--exec", str(fake_polypod)]) == 2
+    assert "a link leads to" in capsys.readouterr().err
+    assert not any("SECRET" in p.read_text() for p in root.rglob("*") if p.is_file() and not p.is_symlink())
+    assert outside.read_text() == "SECRET=the host's\n"

@@ -134,13 +134,14 @@ def set_env(text: str, key: str, value: str) -> str:
 
 # ---------------------------------------------------------------- files inside the root
 def inside(root: Path, rel: str) -> Path:
-    """root/rel, refused when a link on the way leads out of the root."""
+    """root/rel, refused when a link on the way, or the file itself as a link, leads out of
+    the root (nothing outside it is read into the image, nor written)."""
     path = root / rel
     real_root = root.resolve()
-    real = path.parent.resolve()
-    if real != real_root and real_root not in real.parents:
-        raise InstallError(f"{path}: a link on the way leads to {real}, outside --root {root}; remove the link "
-                           "or give another --root")
+    for real in (path.parent.resolve(), *([path.resolve()] if path.is_symlink() else [])):
+        if real != real_root and real_root not in real.parents:
+            raise InstallError(f"{path}: a link leads to {real}, outside --root {root}; remove the link "
+                               "or give another --root")
     return path
 
 
