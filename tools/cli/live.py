@@ -38,6 +38,7 @@ from importlib import resources
 
 from polypod.cli.common import number
 from polypod.firmware.publish import MAX_MESSAGE_BYTES, SERVICE_SOCKET, default_socket_path
+from polypod.live_gate import Gate, peer_refusal
 from polypod.live_hub import MAX_CLIENTS, Client, Hub, log
 
 WRITE_TIMEOUT_S = 10.0       # a page that takes no data this long is closed
@@ -146,6 +147,9 @@ def make_app(hub: Hub, token: str | None, port: int):
         if token is None:
             if request.host not in local_hosts:
                 raise web.HTTPForbidden(text="polypod live answers local requests only (Host header)\n")
+            why = peer_refusal(request.transport.get_extra_info("peername") if request.transport else None, port)
+            if why:                           # another local user: the run's socket would refuse them too
+                raise web.HTTPForbidden(text=f"polypod live: {why}\n")
         elif not any(hmac.compare_digest(t.encode("utf-8", "replace"), token.encode())
                      for t in (request.query.get("token", ""), request.cookies.get("polypod_token", ""))):
             raise web.HTTPUnauthorized(text="polypod live: token required (?token=... as printed by the command)\n")
@@ -365,20 +369,27 @@ async def serve_foxglove(args) -> None:
             if channel.topic == "/robot_description":       # the model goes to whoever asks
                 bridge.description_wanted = True
 
+    # the SDK's server on a loopback port of its own, behind polypod's gate on the port the
+    # user asked for: the SDK takes any Origin and any local user (live_gate)
+    server = foxglove.start_server(name="polypod", host="127.0.0.1", port=0, context=context,
+                                   server_listener=Listener())
+    gate = Gate(server.port, log=log)
     try:
-        server = foxglove.start_server(name="polypod", host=args.bind, port=args.foxglove_port, context=context,
-                                       server_listener=Listener())
-    except RuntimeError as e:        # the SDK's error for an address in use or not ours
-        raise OSError(f"cannot serve Foxglove on {args.bind}:{args.foxglove_port} ({e}); choose "
+        port = await gate.start(args.bind, args.foxglove_port)
+    except OSError as e:
+        server.stop()
+        raise OSError(f"cannot serve Foxglove on {args.bind}:{args.foxglove_port} ({e.strerror or e}); choose "
                       "--foxglove-port") from None
     hub = Hub()
     hub.clients.add(bridge)
     paths = sources(args)
     reader = asyncio.create_task(follow(hub, paths))
     host = f"[{args.bind}]" if ":" in args.bind else args.bind
-    print(f"polypod live: ws://{host}:{server.port} for Foxglove (read-only; state from {' or '.join(paths)})",
+    print(f"polypod live: ws://{host}:{port} for Foxglove (read-only; state from {' or '.join(paths)})",
           flush=True)
-    print(f"open it in Foxglove (Open connection, or this link): {server.app_url()}", flush=True)
+    from urllib.parse import quote
+    print("open it in Foxglove (Open connection, or this link): "
+          f"https://app.foxglove.dev?ds=foxglove-websocket&ds.url={quote(f'ws://{host}:{port}', safe='')}", flush=True)
     if not loopback:
         print(f"polypod live: warning: the Foxglove protocol has no token; anyone who reaches {args.bind} can "
               "watch the run (nothing they send reaches it)", flush=True)
@@ -388,6 +399,7 @@ async def serve_foxglove(args) -> None:
         loop.add_signal_handler(sig, stop.set)
     await stop.wait()
     reader.cancel()
+    gate.close()
     server.stop()
 
 
