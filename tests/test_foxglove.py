@@ -153,5 +153,8 @@ def test_a_record_that_does_not_fit_the_header_is_dropped_and_said(board12):
         bridge.put(json.dumps({**header, "board": "other", "joints": joints[:3]}))
         assert bridge.channels is None and bridge.out == {}
         assert said[1].startswith("polypod live: no robot model for the 3D panel: board other cannot be read")
+        # a header whose board_path is no text: the board's name serves, the run is shown (hostile input 14)
+        bridge.put(json.dumps({**header, "board_path": 5}))
+        assert set(bridge.out) == set(TOPICS) and bridge.channels is not None
     finally:
         logging.getLogger("polypod.live").removeHandler(handler)

@@ -318,7 +318,7 @@ class FoxgloveBridge:
         """The run's channels, made anew when a run of another board starts."""
         import foxglove
         from polypod.record import Channels
-        board = (header["board"], header.get("board_path"), header["joints"], header["legs"])
+        board = (header["board"], _board_path(header), header["joints"], header["legs"])
         if self.channels is not None and board == self._board:     # the same robot again (a restart)
             self.description_wanted = True
             return
@@ -341,11 +341,17 @@ class FoxgloveBridge:
             self._send("/log", t_ns, self.channels.log(t_ns, levelno, message))
 
 
+def _board_path(header: dict) -> str | None:
+    """The header's board file, if it names one as text (anything else: the board's name serves)."""
+    path = header.get("board_path")
+    return path if isinstance(path, str) and path else None
+
+
 def _urdf(header: dict) -> str | None:
     """The run's robot model from its board file (the header names it), or None, said once."""
     from polypod import boards
     from polypod.sim.urdf import build_urdf
-    spec = header.get("board_path") or header["board"]
+    spec = _board_path(header) or header["board"]
     try:
         board = boards.load_board(spec)
     except (boards.BoardError, OSError, ValueError) as e:
