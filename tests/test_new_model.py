@@ -48,8 +48,15 @@ sim = KinematicSim(board)
 k = board.joint_names.index("body_yaw_1")
 print("kinematic speed deg/s:", round(math.degrees(sim._speed_rad_s[k]), 6))
 print("physics servo:", PhysicsParams.servo("xl430_w999"))
-from polypod.sim.mjcf import build_mjcf
-assert "body_yaw_1" in build_mjcf(board, PhysicsParams(), "plane", 0.05)
+import logging
+from polypod.firmware.runtime import Firmware
+from polypod.sim.physics import PhysicsSim
+quiet = logging.getLogger("quiet")
+quiet.setLevel(logging.CRITICAL)
+short = boards.load_board(str(OUT / "made_up.toml"), ["gait.period_s=1", "loop.ramp_s=0.2", "loop.stop_ramp_s=0.2"])
+for hal in (KinematicSim(short), PhysicsSim(short)):        # both simulators walk it, a cycle each
+    res = Firmware(short, hal, log=quiet).run(1)
+    print(type(hal).__name__ + ":", res.exit_code, res.completed)
 with DynamixelEmulator(servos_for_board(board)) as emu:
     port = open_port(emu.path, 1_000_000, 5.0)
     try:
@@ -92,6 +99,7 @@ def test_a_made_up_model_of_a_known_family_is_one_row(tmp_path):
     # IDs 11 and 12 are module 1's body joints; 13, its AX-12A shoulder, speaks 1.0 only
     assert lines["scan"] == "[(11, 'XL430-W999 (made up) (model 1999)'), (12, 'XL430-W999 (made up) (model 1999)')]"
     assert lines["configured"] == "3 0"
+    assert lines["KinematicSim"] == "0 1" and lines["PhysicsSim"] == "0 1"
 
 
 def test_the_copy_is_what_python_imports(tmp_path):
