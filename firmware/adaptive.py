@@ -15,10 +15,7 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
-
 from polypod.firmware.amplitude import AmplitudeController
-from polypod.firmware.contact_model import ContactModel
 
 MODEL_MAX_STEP_RAD = math.radians(10.0)   # per update: a fifth of the 0..50 deg range, so a
 #                                           terrain change is followed within a few cycles and
@@ -38,7 +35,11 @@ class ModelController(AmplitudeController):
 
     name = "model"
 
-    def __init__(self, board, max_step_rad: float = MODEL_MAX_STEP_RAD, model: ContactModel | None = None):
+    def __init__(self, board, max_step_rad: float = MODEL_MAX_STEP_RAD, model=None):
+        # numpy and Model 2 only for this controller: a robot walking another loads neither
+        import numpy as np
+
+        from polypod.firmware.contact_model import ContactModel
         super().__init__(board)
         self.model = model or ContactModel(board)
         self.max_step_rad = max_step_rad

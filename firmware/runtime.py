@@ -38,10 +38,12 @@ OVERRUN_WARN_EVERY_S = 5.0  # throttle: at most one overrun warning per this lon
 MAX_STALL_S = 0.5
 MAX_MISSED_SHARE = 0.05
 # While walking: a tick that skipped MAX_STALL_S, or this share of the deadlines of the
-# last RATE_WINDOW_S missed, stops the robot safely (it no longer walks the gait); only a
-# loop that keeps its rate feeds the supervisor's watchdog.
+# last RATE_WINDOW_S missed (the loop at half its rate or less), stops the robot safely
+# (it no longer walks the gait); only a loop that keeps its rate feeds the supervisor's
+# watchdog. Half, not less: a loaded machine at normal priority misses a few periods in a
+# burst and walks on (docs/performance.md, "Real time (2026-12-18)").
 RATE_WINDOW_S = 2.0
-RATE_STOP_SHARE = 0.2
+RATE_STOP_SHARE = 0.5
 
 
 class _NullNotifier:

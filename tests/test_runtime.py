@@ -243,7 +243,7 @@ def test_probe_sees_every_walking_tick_with_the_gait_of_its_time(board12):
 
 def test_a_run_whose_loop_kept_missing_deadlines_is_not_a_clean_completion(board8):
     """A loop that misses deadlines now and then, too few at once to stop it (each 16th
-    tick 35 ms late: 3 of 19 deadlines, under the fifth that stops a walk), walked its
+    tick 35 ms late: 3 of 19 deadlines, under the half that stops a walk), walked its
     cycles but not quite the gait: said, and exit 3."""
     from polypod.firmware.runtime import EXIT_FAULT, Firmware
     from polypod.hal.loopback import LoopbackHal, ManualClock
@@ -340,6 +340,6 @@ def test_a_hanging_bus_stops_the_robot_and_starves_the_watchdog(board12):
     res = Firmware(board12, hal, log=quiet(), notifier=notifier).run(0)
     assert res.exit_code == EXIT_FAULT
     assert "the loop cannot keep its 100 Hz: it missed" in res.stop_reason and "polypod doctor" in res.stop_reason
-    assert n["reads"] - 700 <= 5                      # 10 periods missed a tick: a fifth of 200 within 4 ticks
+    assert n["reads"] - 700 <= 12                     # 10 periods missed a tick: half of 200 within 10 ticks
     assert notifier.fed == n["fed_at_hang"]           # not one feed once the bus hung
     assert hal.lifecycle[-2:] == ["deactivate", "close"]

@@ -24,7 +24,14 @@ EXIT_USAGE = 2          # bad input or misconfiguration: one line naming it and 
 EXIT_INTERRUPTED = 130  # Ctrl-C in a command that is not walking (128 + SIGINT)
 
 
-def build_parser():
+def _command_module(name: str) -> str:
+    return "polypod.cli." + name.replace("-", "_")
+
+
+def build_parser(argv: list[str] | None = None):
+    """The parser. Given the command line, it registers only the command asked for (when it
+    is one): the others, and what they import (numpy, the lab), are not loaded on the way to
+    the first tick; `polypod --help` or no command registers them all."""
     import argparse
     import importlib
 
@@ -39,7 +46,9 @@ def build_parser():
                         help="print the version and exit")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
-    for name in COMMANDS:
+    words = [a for a in (argv or []) if not a.startswith("-")]
+    wanted = [m for m in COMMANDS if words and m == _command_module(words[0])]
+    for name in wanted or COMMANDS:
         importlib.import_module(name).register(sub)
     _describe(sub)
     return parser
@@ -91,7 +100,7 @@ def _main(argv: list[str] | None) -> int:
     from polypod.boards import BoardError
     from polypod.hal.interfaces import HalConfigError
     try:
-        args = build_parser().parse_args(argv)
+        args = build_parser(sys.argv[1:] if argv is None else argv).parse_args(argv)
     except SystemExit as e:               # --help (0) or a refused option (2): the code, not an exception
         return e.code if isinstance(e.code, int) else EXIT_USAGE
     try:
