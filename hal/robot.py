@@ -13,6 +13,7 @@ stop and exit 3, never in a traceback."""
 from __future__ import annotations
 
 import functools
+import inspect
 
 from polypod.hal.budget import check_rate, read_allowance_ms
 from polypod.hal.drivers import contacts_class, joints_class
@@ -49,6 +50,8 @@ class Guarded:
             except Exception as e:
                 raise HalFault(f"{self._where}: {describe(e)}: check the adapter, its cable and its power",
                                self._source) from e
+        if inspect.ismethod(value) and value.__self__ is self._part:
+            setattr(self, name, call)   # made once: the loop calls read and write every tick
         return call
 
 

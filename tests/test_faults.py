@@ -193,9 +193,11 @@ def test_a_file_size_limit_mid_run_is_a_fault_with_the_summary_on_stderr(tmp_pat
 
 
 @pytest.mark.slow
-def test_a_full_disk_before_the_first_move_is_a_fault_and_nothing_moves(cli_env):
-    r = run_sim(cli_env, "--cycles", "1", "--telemetry", "/dev/full")                   # ENOSPC
-    assert r.returncode == 3 and "No space left on device" in r.stderr and "Traceback" not in r.stderr
+def test_a_full_disk_before_the_first_move_is_a_fault_and_nothing_moves(tmp_path, cli_env):
+    # the header is the first thing written, before anything moves: a limit below its
+    # size fails it as a full disk would (polypod refuses /dev/full: it writes regular files only)
+    r = run_sim(cli_env, "--cycles", "1", "--telemetry", str(tmp_path / "run.jsonl"), limit_bytes=200)
+    assert r.returncode == 3 and "File too large" in r.stderr and "Traceback" not in r.stderr
     summary = json.loads(next(line for line in r.stderr.splitlines() if line.startswith('{"type":"summary"')))
     assert summary["ticks"] == 0 and summary["cycles"] == 0
 

@@ -37,7 +37,7 @@ def entry_point() -> str:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("module", ["polypod.cli", "polypod.cli.run", "polypod.boards", "argparse"])
+@pytest.mark.parametrize("module", ["polypod.cli", "polypod.cli.board", "polypod.boards", "argparse"])
 def test_ctrl_c_during_the_entry_points_imports_is_one_line_and_130(tmp_path, cli_env, module):
     (tmp_path / "sitecustomize.py").write_text(HOOK)
     env = dict(cli_env, PYTHONPATH=os.pathsep.join([str(tmp_path), *filter(None, [cli_env.get("PYTHONPATH")])]),
