@@ -2,7 +2,8 @@
 
 Per tick and bus:
 
-    write: ONE sync write per protocol (goal positions), no reply
+    write: ONE sync write per protocol (goal positions), no reply, sent together
+           in one frame (dynamixel_wire)
     read:  ONE other transaction: the next Protocol 1.0 round-robin read (its
            voltage and temperature ride along about once a second), or once a
            second the 2.0 servos' health by one sync read, or a re-read of a servo
@@ -22,6 +23,7 @@ from polypod.hal.dynamixel_port import DxlPort, latency_timer_ms, latency_timer_
 from polypod.hal.dynamixel_scan import answer, duplicate_text, pings_only_text, recheck
 from polypod.hal.dynamixel_table import (AX_HW_BITS, XL_ALERT, decode_status, error_names, health_span,
                                          joint_to_ticks, judge, signed32, ticks_to_joint, voltage_span)
+from polypod.hal.dynamixel_wire import GoalFrame
 from polypod.hal.interfaces import HalConfigError, HalFault
 
 STATUS_RETURN_ALL = 2    # every instruction answered: configuration writes are confirmed
@@ -122,8 +124,8 @@ class _Bus:
     port: DxlPort | None = None
     ax: list[_Servo] = field(default_factory=list)
     xl: list[_Servo] = field(default_factory=list)
-    params: dict = field(default_factory=dict)          # protocol -> sync write parameter list
-    plan: dict = field(default_factory=dict)            # protocol -> [(servo, offset, lo, hi, base, scale, top)]
+    frame: GoalFrame | None = None                      # the tick's sync writes, filled in place
+    plan: list = field(default_factory=list)            # [(servo, offset in frame, lo, hi, base, scale, top)]
     next_ax: int = 0
     xl_health_t: float = -math.inf
     failing_since: float | None = None
@@ -212,22 +214,20 @@ class DynamixelJoints:
         self._build_plan(bus)
 
     def _build_plan(self, bus: _Bus) -> None:
-        """Per protocol: the sync write parameter list and where each servo's bytes go."""
-        for protocol, group in ((1, bus.ax), (2, bus.xl)):
-            if not group:
-                continue
-            size = group[0].model.position_size
-            params = [0] * (len(group) * (1 + size))
-            plan = []
+        """The bus's goal frame (a sync write per protocol) and where each servo's bytes go."""
+        groups = [(p, g) for p, g in ((1, bus.ax), (2, bus.xl)) if g]
+        goal = {p: g[0].model.role("goal") for p, g in groups}
+        try:
+            bus.frame = GoalFrame([(p, goal[p].addr, goal[p].size, [s.id for s in g]) for p, g in groups])
+        except ValueError as e:
+            raise HalConfigError(f"bus {bus.cfg.name}: {e}: split its servos over two buses") from None
+        bus.plan = []
+        for protocol, group in groups:
             for k, s in enumerate(group):
-                off = k * (1 + size)
-                params[off] = s.id
                 m, j = s.model, s.joint
                 scale = j.orientation * m.ticks_per_rad
                 base = m.centre_ticks + scale * j.offset_rad + 0.5   # + 0.5: int() below rounds
-                plan.append((s, off + 1, j.min_rad, j.max_rad, base, scale, m.max_ticks))
-            bus.params[protocol] = params
-            bus.plan[protocol] = plan
+                bus.plan.append((s, bus.frame.slot[protocol, k], j.min_rad, j.max_rad, base, scale, m.max_ticks))
 
     def activate(self) -> None:
         """Goal = present position, then torque on: the servos hold still until the
@@ -313,31 +313,28 @@ class DynamixelJoints:
     def _write_bus(self, bus: _Bus, goals, count: bool = True) -> None:
         if bus.port is None:
             raise HalFault(f"bus {bus.cfg.name} ({bus.cfg.device}) is not open: configure first", bus.cfg.name)
-        for protocol, plan in bus.plan.items():
-            params = bus.params[protocol]
-            for s, off, lo, hi, base, scale, top in plan:
-                a = goals[s.index]
-                if not lo <= a <= hi:
-                    if a != a:
-                        raise HalFault(f"{s.name}: goal is not a number (firmware bug)", s.name)
-                    a = lo if a < lo else hi
-                    if count:
-                        self._clamped(s)
-                elif s.clamping:
-                    s.clamping = False
-                t = int(base + scale * a)
-                t = 0 if t < 0 else top if t > top else t
-                params[off] = t & 0xFF
-                params[off + 1] = t >> 8    # the upper bytes of a 2.0 goal (0..4095) stay 0
-            ok = False
-            try:
-                goal = plan[0][0].model.role("goal")
-                ok = bus.port.sync_write(protocol, goal.addr, goal.size, params)
-            except OSError as e:          # serial.SerialException is an OSError
-                raise HalFault(f"bus {bus.cfg.name} ({bus.cfg.device}): write failed ({e}): check the USB "
-                               "adapter and its cable", bus.cfg.name) from None
-            self.counters["transactions"] += 1
-            self._bus_result(bus, ok)
+        buf = bus.frame.buf
+        for s, off, lo, hi, base, scale, top in bus.plan:
+            a = goals[s.index]
+            if not lo <= a <= hi:
+                if a != a:
+                    raise HalFault(f"{s.name}: goal is not a number (firmware bug)", s.name)
+                a = lo if a < lo else hi
+                if count:
+                    self._clamped(s)
+            elif s.clamping:
+                s.clamping = False
+            t = int(base + scale * a)
+            t = 0 if t < 0 else top if t > top else t
+            buf[off] = t & 0xFF
+            buf[off + 1] = t >> 8    # the upper bytes of a 2.0 goal (0..4095) stay 0
+        try:
+            ok = bus.port.write_frame(bus.frame)
+        except OSError as e:          # serial.SerialException is an OSError
+            raise HalFault(f"bus {bus.cfg.name} ({bus.cfg.device}): write failed ({e}): check the USB "
+                           "adapter and its cable", bus.cfg.name) from None
+        self.counters["transactions"] += len(bus.frame.packets)
+        self._bus_result(bus, ok)
 
     def _clamped(self, s: _Servo) -> None:
         self.counters["clamps"] += 1

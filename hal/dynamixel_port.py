@@ -15,8 +15,11 @@ import select
 from pathlib import Path
 
 from polypod.hal.dynamixel_table import AX_BAD_READ, AX_BAD_WRITE, XL_ERRNUM_MASK
+from polypod.hal.dynamixel_wire import GoalFrame, read_request1, take_status1
 from polypod.hal.interfaces import HalConfigError
 
+# dynamixel_sdk.robotis_def's result codes, without importing the SDK at import time
+COMM_SUCCESS, COMM_TX_FAIL, COMM_RX_TIMEOUT, COMM_RX_CORRUPT = 0, -1001, -3001, -3002
 RETURN_DELAY_MAX_MS = 0.508  # register maximum 254 x 2 us: what an unconfigured servo may wait
 # The rates dynamixel-sdk 4.1 opens a port at (the termios speeds its PortHandler maps; it
 # cannot set another, such as the AX-12A's 200k, 250k and 400k): a servo at any other rate
@@ -81,29 +84,39 @@ def _port_class():
             def readPort(self, length):
                 # The SDK polls this in a tight loop until its deadline. Waiting in
                 # select() for the first byte instead frees the core (and the GIL)
-                # while the reply is on its way; the deadline is unchanged.
-                data = self.ser.read(length)
+                # while the reply is on its way; the deadline is unchanged. The bytes
+                # are read from the descriptor pyserial opened (non-blocking), without
+                # its select() before every read.
+                data = _read_now(self.ser, length)
                 if not data and self.packet_timeout > 0:
                     left_ms = self.packet_timeout - self.getTimeSinceStart()
-                    if left_ms > 0:
-                        select.select([self.ser.fileno()], [], [], min(left_ms, 100.0) / 1e3)
-                        data = self.ser.read(length)
-                if data and len(self.read_back) < 2 * len(self.last_packet):
+                    if left_ms > 0 and select.select([self.ser.fd], [], [], min(left_ms, 100.0) / 1e3)[0]:
+                        data = _read_now(self.ser, length)
+                        if not data:      # as pyserial says it: readable, yet nothing to read
+                            raise OSError(errno.EIO, "device reports readiness to read but returned no data "
+                                                     "(device disconnected or multiple access on port?)")
+                if data:
+                    self.took(data)
+                return data
+
+            def took(self, data: bytes) -> None:
+                """Bytes of a reply came: kept for the echo check, counted if late."""
+                if len(self.read_back) < 2 * len(self.last_packet):
                     self.read_back += data
-                if data and not self._late_counted and self.getTimeSinceStart() > self.own_timeout_ms:
+                if not self._late_counted and self.getTimeSinceStart() > self.own_timeout_ms:
                     self._late_counted = True
                     self.late_replies += 1
-                return data
 
             tx_only = False
             discarded = 0          # bytes found waiting when a packet went out: replies nobody asked for
 
             def clearPort(self):
                 # the SDK flushes the input before every packet; a broadcast that waits
-                # for no reply has nothing to protect (the next read flushes anyway)
+                # for no reply has nothing to protect (the next read flushes anyway).
+                # Read out, not flushed: one system call when nothing waits, as nearly always
                 if not self.tx_only:
-                    self.discarded += self.ser.in_waiting
-                    self.ser.reset_input_buffer()
+                    while got := _read_now(self.ser, 4096):
+                        self.discarded += len(got)
 
             last_packet = b""      # what went out last, and what came back since: a port that
             read_back = b""        # echoes (a loopback, an adapter in echo mode) hands the packet back
@@ -114,13 +127,28 @@ def _port_class():
 
             def writePort(self, packet):
                 self.last_packet, self.read_back = bytes(packet), b""
-                n = self.ser.write(packet)
+                try:
+                    n = os.write(self.ser.fd, self.last_packet)   # the whole packet, nearly always
+                except BlockingIOError:
+                    n = 0
+                if n < len(packet):                # the output buffer is full: pyserial waits it out
+                    n += self.ser.write(self.last_packet[n:]) or 0
                 self.bytes_written += n or 0
                 self.packets_written += 1
                 return n
 
         _PORT_CLASS = TimedPortHandler
     return _PORT_CLASS
+
+
+def _read_now(ser, length: int) -> bytes:
+    """What is waiting on pyserial's non-blocking descriptor, up to `length` bytes."""
+    if ser.fd is None:
+        raise OSError(errno.EBADF, "the port is closed")
+    try:
+        return os.read(ser.fd, length)
+    except (BlockingIOError, InterruptedError):
+        return b""
 
 
 def _needs_stuffing(seq) -> bool:
@@ -144,6 +172,7 @@ class DxlPort:
         self.ph = {1: PacketHandler(1.0), 2: PacketHandler(2.0)}
         self.last_result = 0
         self.last_error = 0
+        self._requests: dict[tuple[int, int, int], bytes] = {}     # the 1.0 read requests, built once
         # the USB latency timer, where the system has one: how long the adapter may hold a reply
         self.usb_latency_ms = float(latency_timer_ms(device) or 0)
 
@@ -223,7 +252,6 @@ class DxlPort:
         return self._again(retries, lambda: self._ping(dxl_id, protocol))
 
     def _ping(self, dxl_id: int, protocol: int) -> int | None:
-        from dynamixel_sdk.robotis_def import COMM_RX_CORRUPT
         try:
             model, result, error = self.ph[protocol].ping(self.port, dxl_id)
         except IndexError:
@@ -266,7 +294,10 @@ class DxlPort:
         return self._again(retries, lambda: self._read(dxl_id, protocol, addr, size))
 
     def _read(self, dxl_id: int, protocol: int, addr: int, size: int) -> tuple[int | None, int | None]:
-        data, result, error = self.ph[protocol].readTxRx(self.port, dxl_id, addr, size)
+        if protocol == 1:
+            data, result, error = self._read1(dxl_id, addr, size)
+        else:
+            data, result, error = self.ph[2].readTxRx(self.port, dxl_id, addr, size)
         self.last_result, self.last_error = result, error
         if result != 0:
             return None, None
@@ -274,6 +305,45 @@ class DxlPort:
         if error & bad or len(data) != size:
             return None, error
         return int.from_bytes(bytes(data), "little"), error
+
+    def _read1(self, dxl_id: int, addr: int, size: int) -> tuple[bytes, int, int]:
+        """A 1.0 READ (dynamixel_wire): (data, SDK result code, status error byte), with the
+        SDK's timeout (the reply's length) on the SDK's port."""
+        port = self.port
+        request = self._requests.get((dxl_id, addr, size))
+        if request is None:
+            request = self._requests[dxl_id, addr, size] = read_request1(dxl_id, addr, size)
+        port.clearPort()
+        if port.writePort(request) != len(request):
+            return b"", COMM_TX_FAIL, 0
+        port.setPacketTimeout(6 + size)
+        deadline_ms = port.packet_start_time + port.packet_timeout
+        fd, got, want = port.ser.fd, bytearray(), 6 + size
+        while True:
+            left_ms = deadline_ms - port.getCurrentTime()
+            if left_ms <= 0 or not select.select([fd], [], [], min(left_ms, 100.0) / 1e3)[0]:
+                return b"", COMM_RX_CORRUPT if got else COMM_RX_TIMEOUT, 0
+            data = _read_now(port.ser, max(1, want - len(got)))
+            if not data:
+                raise OSError(errno.EIO, "device reports readiness to read but returned no data "
+                                         "(device disconnected or multiple access on port?)")
+            port.took(data)
+            got += data
+            found, packet = take_status1(got, dxl_id)
+            if found == "ok":
+                return packet[5:-1], COMM_SUCCESS, packet[4]
+            if found == "corrupt":
+                return b"", COMM_RX_CORRUPT, 0
+
+    def write_frame(self, frame: GoalFrame) -> bool:
+        """A tick's sync writes in one write, no reply (dynamixel_wire.GoalFrame)."""
+        if not frame.seal():            # a 2.0 value that needs byte stuffing: the SDK stuffs it
+            return all(self.sync_write(p, *frame.params(p)) for p, *_ in frame.packets)
+        port = self.port
+        ok = port.writePort(frame.buf) == len(frame.buf)
+        port.packets_written += len(frame.packets) - 1      # writePort counted one
+        self.last_result = 0 if ok else COMM_TX_FAIL
+        return ok
 
     def read(self, dxl_id: int, protocol: int, addr: int, size: int, retries: int = 0) -> int | None:
         return self.read_status(dxl_id, protocol, addr, size, retries)[0]

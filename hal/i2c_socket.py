@@ -24,6 +24,8 @@ import json
 import os
 import socket
 import stat
+import struct
+import time
 
 
 def is_socket(path) -> bool:
@@ -46,36 +48,54 @@ class SocketI2CBus:
         self.path = path
         self.timeout_s = timeout_s
         self.closed = False
-        self.sock = self.reader = None
+        self.sock = None
         self._connect()
 
     def _connect(self) -> None:
         sock = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
-        sock.settimeout(self.timeout_s)
+        # the deadline in the kernel (SO_RCVTIMEO): a blocking socket, so a transfer is
+        # one send and one receive, without Python's poll() before each
+        whole, frac = divmod(self.timeout_s, 1.0)
+        limit = struct.pack("ll", int(whole), int(frac * 1e6))
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVTIMEO, limit)
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDTIMEO, limit)
         try:
             sock.connect(self.path)
         except OSError:
             sock.close()
             raise
-        self.sock, self.reader = sock, sock.makefile("rb")
+        self.sock = sock
 
     def _drop(self) -> None:
         if self.sock is not None:
-            self.reader.close()
             self.sock.close()
-            self.sock = self.reader = None
+            self.sock = None
+
+    def _exchange(self, request: bytes) -> bytes:
+        """Send one request line, return the reply line (without its newline check)."""
+        if self.sock is None:
+            self._connect()
+        self.sock.sendall(request)
+        deadline = time.monotonic() + self.timeout_s
+        line = self.sock.recv(MAX_REPLY_BYTES)
+        while line and not line.endswith(b"\n") and len(line) < MAX_REPLY_BYTES:
+            if time.monotonic() > deadline:
+                raise TimeoutError(errno.ETIMEDOUT, "timed out")
+            more = self.sock.recv(MAX_REPLY_BYTES - len(line))
+            if not more:
+                break
+            line += more
+        return line
 
     def _call(self, **request) -> dict:
         if self.closed:
             raise OSError(errno.EBADF, os.strerror(errno.EBADF))
         try:
-            if self.sock is None:
-                self._connect()
-            self.sock.sendall(json.dumps(request).encode() + b"\n")
-            line = self.reader.readline(MAX_REPLY_BYTES)
+            line = self._exchange(json.dumps(request).encode() + b"\n")
         except OSError as e:     # the server went away or stalled: an I/O error, as a pulled cable
             self._drop()
-            raise OSError(errno.EIO, f"I2C socket {self.path}: {e.strerror or e}") from None
+            why = "timed out" if isinstance(e, (BlockingIOError, TimeoutError)) else e.strerror or e
+            raise OSError(errno.EIO, f"I2C socket {self.path}: {why}") from None
         if not line.endswith(b"\n"):
             self._drop()
             raise OSError(errno.EIO, f"I2C socket {self.path}: " + ("closed" if not line else

@@ -8,6 +8,7 @@ them; wire times at the board's baud come from hal.budget (a pty has no baud).
 from __future__ import annotations
 
 import math
+import os
 import statistics
 import time
 
@@ -127,12 +128,11 @@ def run(board_name: str) -> list[str]:
             # ---- compute only: gait + packet building, the port's write a no-op
             ser = port.port.ser
 
-            class _Null:
+            class _Null:                 # the port's descriptor is /dev/null's
+                fd = os.open(os.devnull, os.O_WRONLY)
+
                 def write(self, data):
                     return len(data)
-
-                def reset_input_buffer(self):
-                    pass
             port.port.ser = _Null()
             comp_s = []
             for k in range(2000):
@@ -141,6 +141,7 @@ def run(board_name: str) -> list[str]:
                 j.write(goals)
                 comp_s.append(time.perf_counter() - t0)
             port.port.ser = ser
+            os.close(_Null.fd)
         finally:
             j.deactivate()
             j.close()
