@@ -26,6 +26,13 @@ def contact_state(counts: int | None, threshold_counts: int, contact_below: bool
     return CONTACT if counts > threshold_counts else NO_CONTACT
 
 
+def contact_states(counts, thresholds_counts, contact_below: bool = True) -> list[int]:
+    """`contact_state` of every toe at once, for a simulator's toes (always read)."""
+    if contact_below:
+        return [CONTACT if c < t else NO_CONTACT for c, t in zip(counts, thresholds_counts)]
+    return [CONTACT if c > t else NO_CONTACT for c, t in zip(counts, thresholds_counts)]
+
+
 class HalError(RuntimeError):
     """Base of HAL errors; str() is one line naming the device and the fix."""
 

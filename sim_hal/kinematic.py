@@ -16,7 +16,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from polypod.boards.servos import MODELS
-from polypod.hal.interfaces import ContactReading, Hal, HalFault, contact_state
+from polypod.hal.interfaces import ContactReading, Hal, HalFault, contact_states
 from polypod.sim.balance import balance_velocity
 from polypod.sim.chain import pivot_offsets_m
 from polypod.sim.clock import VirtualClock
@@ -139,8 +139,7 @@ class _Contacts:
     def read(self) -> ContactReading:
         s = self._sim
         counts = s._sensor.read_all(s.toe_load, s._full_load_n)
-        below = s._contact_below
-        return ContactReading([contact_state(c, t, below) for c, t in zip(counts, s._thresholds)], counts)
+        return ContactReading(contact_states(counts, s._thresholds, s._contact_below), counts)
 
 
 class KinematicSim(Hal):
@@ -325,8 +324,47 @@ class KinematicSim(Hal):
         rise_m = [h_l1_m * sin(a) + h_l2_m * (1.0 - cos(a)) if a else 0.0 for a in self._leg_pitch_rad]
         planes_m = self._carried_planes_m(rise_m)
         heights_m, pitches_rad = pivot_offsets_m(self._segment_m, self._d_l_m, self.present[1::4])  # the chain's shape
+        # module by module (the body of a method once; inlined: it runs 2N times a step)
+        n, ground_m, h_l2_m, clearance_m = self.n, self._ground_m, self._h_l2_m, self._belly_clearance_m
+        toe_stiffness_n_m, belly_stiffness_n_m, fold_force_n = (self._toe_stiffness_n_m, self._belly_stiffness_n_m,
+                                                                self._fold_force_n)
+        touching, points, sag, belly_load = self.toe_touching, self._points, self.sag, self.belly_load
+        toe_load, toe_folded, touchdown_fwd_m, toe_z_m = self.toe_load, self.toe_folded, self._touchdown_fwd_m, \
+            self._toe_z_m
+        step_up, sag_of = self._step_up, self._sag_m
         for i, plane_m in enumerate(planes_m):
-            self._settle_module(i, plane_m, -heights_m[i], pitches_rad[i], rise_m)
+            # module i, its pivot drop_m below its plane and pitched by the chain's shape:
+            # its sag, and the load, touch and fold of its belly and both toes
+            drop_m = -heights_m[i]
+            left, right = i, n + i
+            # at zero sag: a lowered toe at its stop, the belly's lowest point (under the pivot)
+            toe_stop_m = plane_m - drop_m + h_l2_m * (1.0 - cos(pitches_rad[i]))
+            belly_level_m = plane_m + clearance_m - drop_m - ground_m[2 * n + i]
+            rest_m = belly_level_m if belly_level_m < 0.0 else 0.0     # a high block under the belly lifts it
+            left_level_m = toe_stop_m + rise_m[left] - ground_m[left]
+            right_level_m = toe_stop_m + rise_m[right] - ground_m[right]
+            # a toe whose ground stands above the module's level is taken up by its lower
+            # link's tilt, or has to lift the module to stand (and then may fold)
+            left_pushes = right_pushes = False
+            if left_level_m < rest_m:
+                left_level_m, left_pushes = step_up(left, left_level_m, rest_m)
+            if right_level_m < rest_m:
+                right_level_m, right_pushes = step_up(right, right_level_m, rest_m)
+            sag_m, left_level_m, right_level_m = sag_of(belly_level_m, left_level_m, left_pushes,
+                                                        right_level_m, right_pushes)
+            sag[i] = sag_m
+            belly_load[i] = belly_stiffness_n_m * (sag_m - belly_level_m) if sag_m > belly_level_m else 0.0
+            for k, level_m in ((left, left_level_m), (right, right_level_m)):
+                was_touching = touching[k]
+                if level_m is None:                                  # folded: leans on its knee band
+                    load_n, on, folded = fold_force_n, True, True
+                else:
+                    load_n = toe_stiffness_n_m * (sag_m - level_m) if sag_m > level_m else 0.0
+                    on, folded = load_n > 0.0, False
+                toe_load[k], touching[k], toe_folded[k] = load_n, on, folded
+                if not (was_touching and on):
+                    touchdown_fwd_m[k] = points[k][2]
+                toe_z_m[k] = ground_m[k] if on else toe_stop_m - sag_m + rise_m[k]
 
     def _carried_planes_m(self, rise_m: list[float]) -> list[float]:
         """Per module, the height the rest of the chain carries it at: the mean ground under
@@ -346,41 +384,6 @@ class KinematicSim(Hal):
             planes_m.append(sum(ground_sum_m[first:end]) / count if count
                             else sum(ground_m[2 * n + first:2 * n + end]) / (end - first))
         return planes_m
-
-    def _settle_module(self, i: int, plane_m: float, drop_m: float, pitch_rad: float, rise_m: list[float]) -> None:
-        """Module i, its pivot drop_m below its plane and pitched pitch_rad by the chain's
-        shape: its sag, and the load, touch and fold of its belly and both toes."""
-        n, ground_m = self.n, self._ground_m
-        left, right = i, n + i
-        # at zero sag: a lowered toe at its stop, the belly's lowest point (under the pivot)
-        toe_stop_m = plane_m - drop_m + self._h_l2_m * (1.0 - math.cos(pitch_rad))
-        belly_level_m = plane_m + self._belly_clearance_m - drop_m - ground_m[2 * n + i]
-        rest_m = belly_level_m if belly_level_m < 0.0 else 0.0     # a high block under the belly lifts it
-        left_level_m = toe_stop_m + rise_m[left] - ground_m[left]
-        right_level_m = toe_stop_m + rise_m[right] - ground_m[right]
-        # a toe whose ground stands above the module's level is taken up by its lower link's
-        # tilt, or has to lift the module to stand (and then may fold)
-        left_pushes = right_pushes = False
-        if left_level_m < rest_m:
-            left_level_m, left_pushes = self._step_up(left, left_level_m, rest_m)
-        if right_level_m < rest_m:
-            right_level_m, right_pushes = self._step_up(right, right_level_m, rest_m)
-        sag_m, left_level_m, right_level_m = self._sag_m(belly_level_m, left_level_m, left_pushes,
-                                                         right_level_m, right_pushes)
-        self.sag[i] = sag_m
-        self.belly_load[i] = self._belly_stiffness_n_m * (sag_m - belly_level_m) if sag_m > belly_level_m else 0.0
-        toe_stiffness_n_m, touching, points = self._toe_stiffness_n_m, self.toe_touching, self._points
-        for k, level_m in ((left, left_level_m), (right, right_level_m)):
-            was_touching = touching[k]
-            if level_m is None:                                  # folded: leans on its knee band
-                load_n, on, folded = self._fold_force_n, True, True
-            else:
-                load_n = toe_stiffness_n_m * (sag_m - level_m) if sag_m > level_m else 0.0
-                on, folded = load_n > 0.0, False
-            self.toe_load[k], touching[k], self.toe_folded[k] = load_n, on, folded
-            if not (was_touching and on):
-                self._touchdown_fwd_m[k] = points[k][2]
-            self._toe_z_m[k] = ground_m[k] if on else toe_stop_m - sag_m + rise_m[k]
 
     def _sag_m(self, belly_level_m: float, left_level_m: float, left_pushes: bool, right_level_m: float,
                right_pushes: bool) -> tuple[float, float | None, float | None]:
