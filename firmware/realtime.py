@@ -22,9 +22,12 @@ import ctypes
 import gc
 import os
 import resource
+import threading
 from dataclasses import dataclass, field
 
 MCL_CURRENT, MCL_FUTURE = 1, 2     # <sys/mman.h>
+M_ARENA_MAX = -8                   # <malloc.h>: one allocator arena, shared by every thread
+THREAD_STACK_BYTES = 512 * 1024    # the threads beside the loop encode and write, never recurse deep
 COLLECT_GENERATION = 1             # young and middle generations; the frozen old one is never scanned
 
 
@@ -103,6 +106,11 @@ def enter(priority: int, cpus: tuple[int, ...] = ()) -> Realtime:
                             "tick; grant it with LimitMEMLOCK=infinity (polypod.service does)")
         return got
     libc = ctypes.CDLL(None, use_errno=True)
+    # locked memory is all faulted in: keep what threads started later add small (the
+    # recorder's writer; 8 MiB stacks and a 64 MiB malloc arena each by default)
+    threading.stack_size(THREAD_STACK_BYTES)
+    if hasattr(libc, "mallopt"):
+        libc.mallopt(M_ARENA_MAX, 1)
     if libc.mlockall(MCL_CURRENT | MCL_FUTURE) == 0:
         got.memory_locked = True
     else:

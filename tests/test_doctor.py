@@ -191,3 +191,47 @@ def test_doctor_says_whether_the_loop_gets_real_time(tmp_path, monkeypatch, boar
     assert found[0].level == "warn" and "not PREEMPT_RT" in found[0].what
     assert found[1].level == "warn" and "does not grant SCHED_FIFO priority 50" in found[1].what
     assert "service install" in found[1].fix
+
+
+def test_doctor_finds_the_running_loops_and_their_memory(tmp_path):
+    from polypod.cli.doctor import memory_findings
+    proc = tmp_path / "proc"
+    for pid, argv, status in [
+            (101, [".venv/bin/polypod", "run", "--hardware"], "VmLck:\t   30720 kB\nVmRSS:\t   31744 kB\n"),
+            (102, ["/usr/bin/python3", "-m", "polypod", "--quiet", "run"], "VmRSS:\t  2048 kB\n"),
+            (103, ["/usr/bin/python3", "-m", "polypod", "doctor"], "VmRSS:\t  1024 kB\n"),
+            (104, ["/usr/bin/vim", "run"], "VmRSS:\t  1024 kB\n")]:
+        (proc / str(pid)).mkdir(parents=True)
+        (proc / str(pid) / "cmdline").write_bytes(b"\0".join(a.encode() for a in argv) + b"\0")
+        (proc / str(pid) / "status").write_text("Name:\tpython3\n" + status)
+    (proc / "self").mkdir()
+    lines = [f.what for f in memory_findings(str(proc))]
+    assert lines == ["polypod run (process 101): resident 31 MiB, locked 30 MiB",
+                     "polypod run (process 102): resident 2 MiB, locked 0 MiB"]
+    (proc / "101" / "cmdline").write_bytes(b"")
+    (proc / "102" / "cmdline").write_bytes(b"")
+    assert [f.what for f in memory_findings(str(proc))] == [
+        "no polypod run on this machine now (while one walks, its memory shows here)"]
+
+
+def test_doctor_shows_a_real_runs_memory(cli_env):
+    import subprocess
+    import sys
+    import time
+
+    from polypod.cli.doctor import memory_findings
+    walk = subprocess.Popen([sys.executable, "-m", "polypod", "run", "--cycles", "0", "--realtime", "--live-socket",
+                             "off"], env=cli_env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:
+            found = [f.what for f in memory_findings() if f"process {walk.pid})" in f.what]
+            resident = int(found[0].split("resident ")[1].split(" MiB")[0]) if found else 0
+            if resident >= 10:          # the interpreter and the firmware's modules loaded
+                break
+            time.sleep(0.2)
+        assert found and found[0].startswith(f"polypod run (process {walk.pid}): resident ")
+        assert 10 <= resident <= 500
+    finally:
+        walk.terminate()
+        walk.wait(timeout=60)

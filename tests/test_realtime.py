@@ -84,3 +84,28 @@ def test_an_unpaced_simulated_run_has_no_lateness_and_asks_for_nothing(tmp_path,
     header, cycle = (json.loads(line) for line in tel.read_text().splitlines()[:2])
     assert "realtime" not in header
     assert cycle["loop"]["lateness_ms"] == {"p50": None, "p99": None, "max": None}
+
+
+LOCKED_THREAD = """
+import threading, time
+from polypod.firmware.realtime import enter
+def locked_kib():
+    with open("/proc/self/status") as f:
+        return next(int(l.split()[1]) for l in f if l.startswith("VmLck:"))
+got = enter(1)
+before = locked_kib()
+t = threading.Thread(target=lambda: [bytearray(100_000) for _ in range(100)])
+t.start(); t.join()
+print(got.memory_locked, threading.stack_size(), locked_kib() - before)
+"""
+
+
+def test_a_thread_started_after_locking_adds_little_locked_memory(cli_env):
+    """Locked memory is faulted in: a thread with the default 8 MiB stack (and its own
+    64 MiB malloc arena) would add that much; the recorder's writer thread must not."""
+    out = subprocess.run([sys.executable, "-c", LOCKED_THREAD], env=cli_env, capture_output=True, text=True,
+                         timeout=60, check=True).stdout.split()
+    if out[0] != "True":
+        pytest.skip("this process may not lock memory here (not root, finite RLIMIT_MEMLOCK)")
+    assert int(out[1]) == 512 * 1024
+    assert int(out[2]) < 4 * 1024, f"a thread added {out[2]} KiB of locked memory"

@@ -3,6 +3,7 @@ printed board by board. Figures only, no pass or fail."""
 from __future__ import annotations
 
 import importlib
+import os
 
 from polypod import boards
 from polypod.lab.bench import (EXTRA_BENCHES, firmware_tick, gait_plain_vs_numpy, recording_cost, rss_over_hour,
@@ -20,11 +21,17 @@ def register(sub) -> None:
     p.add_argument("--quick", action="store_true",
                    help="a few seconds: skip the simulated-hour memory run and the model, physics, studies, live "
                         "and real-time benches (the hardware bench stays)")
+    p.add_argument("--against", metavar="TREE",
+                   help="another polypod source tree (e.g. git worktree add /tmp/old <commit>) whose footprint on "
+                        "this machine is measured alternately with this one's, in the same run")
     p.set_defaults(func=bench_cmd)
 
 
 def bench_cmd(args) -> int:
     names = args.board or ["centipede12", "centipede8"]
+    if args.against and not os.path.isfile(os.path.join(args.against, "pyproject.toml")):
+        raise ValueError(f"--against {args.against}: not a polypod source tree (no pyproject.toml there); give a "
+                         "checkout, e.g. git worktree add /tmp/old <commit>")
     for name in names:
         board = boards.load_board(name)
         p50, p99 = firmware_tick(board)
@@ -51,4 +58,8 @@ def bench_cmd(args) -> int:
             for line in getattr(importlib.import_module(mod), fn)(name):
                 print(f"    {line}")
     print(f"polypod run: first tick {startup_s():.2f} s after start (target <= 0.5 s)")
+    print("footprint on the robot's computer:")
+    from polypod.lab.bench_footprint import run as footprint
+    for line in footprint(names[0], args.against, rounds=1 if args.quick else 3):
+        print(f"  {line}")
     return 0

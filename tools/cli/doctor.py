@@ -311,6 +311,49 @@ def realtime_findings(board, sysfs_root: str, unit_path: str = "/etc/systemd/sys
     return out
 
 
+def process_memory_mib(pid: int, proc: str = "/proc") -> dict[str, float]:
+    """{"resident": MiB, "locked": MiB} of a process, from its status file."""
+    out = {}
+    with open(f"{proc}/{pid}/status", encoding="utf-8") as f:
+        for line in f:
+            key, _, value = line.partition(":")
+            if key in ("VmRSS", "VmLck"):
+                out["resident" if key == "VmRSS" else "locked"] = int(value.split()[0]) / 1024
+    return out
+
+
+def running_loops(proc: str = "/proc") -> list[int]:
+    """Process IDs of the `polypod run` processes on this machine (the service's included)."""
+    pids = []
+    for entry in os.listdir(proc):
+        if not entry.isdigit() or int(entry) == os.getpid():
+            continue
+        try:
+            with open(f"{proc}/{entry}/cmdline", "rb") as f:
+                argv = [a.decode(errors="replace") for a in f.read().split(b"\0") if a]
+        except OSError:
+            continue                      # gone meanwhile
+        for k, a in enumerate(argv[:-1]):
+            if (os.path.basename(a) == "polypod" or (a == "-m" and k + 1 < len(argv) and argv[k + 1] == "polypod")) \
+                    and "run" in argv[k + 1:k + 3]:
+                pids.append(int(entry))
+                break
+    return sorted(pids)
+
+
+def memory_findings(proc: str = "/proc") -> list[Finding]:
+    """What a running loop holds: its resident memory and the part locked (mlockall)."""
+    out = []
+    for pid in running_loops(proc):
+        try:
+            m = process_memory_mib(pid, proc)
+        except OSError:
+            continue
+        out.append(ok(f"polypod run (process {pid}): resident {m.get('resident', 0):.0f} MiB, locked "
+                      f"{m.get('locked', 0):.0f} MiB"))
+    return out or [ok("no polypod run on this machine now (while one walks, its memory shows here)")]
+
+
 # ---------------------------------------------------------------- CLI
 def doctor(args) -> int:
     board, findings = load_for_doctor(args)
@@ -322,6 +365,7 @@ def doctor(args) -> int:
             findings += calibration_findings(board, args.board)
         findings += budget_findings(board)
         findings += realtime_findings(board, args.sysfs_root)
+        findings += memory_findings()
     for f in findings:
         print(f"{f.level:<5} {f.what}")
         if f.fix:

@@ -113,17 +113,14 @@ def _publisher(path: str | None, log):
         return None
 
 
-def _realtime(args, board, log) -> dict | None:
+def _realtime(args, board):
     """SCHED_FIFO, locked memory and CPU affinity for a loop on the wall clock (the robot,
-    --realtime); a loop on the virtual clock asks for none."""
+    --realtime); a loop on the virtual clock asks for none. Entered before any thread
+    starts (the recorder's writer), so that locking meets it with its small stack."""
     if not (args.hardware or args.realtime):
         return None
     from polypod.firmware.realtime import enter
-    got = enter(board.loop.realtime_priority, board.loop.cpu_affinity)
-    for line in got.warnings:
-        log.warning("%s", line)
-    log.info("%s", got.line())
-    return got.as_record()
+    return enter(board.loop.realtime_priority, board.loop.cpu_affinity)
 
 
 def run(args) -> int:
@@ -147,6 +144,7 @@ def run(args) -> int:
     controller = make_controller(board, args.controller)
     video.prepare(args)
     hal = build(args, board)
+    realtime = _realtime(args, board)
     info = {"backend": "hardware" if args.hardware else args.sim, "terrain": terrain_spec(args),
             "seed": None if args.hardware else args.seed, "argv": sys.argv[1:]}
     recording = None
@@ -163,9 +161,11 @@ def run(args) -> int:
     fw = Firmware(board, hal, controller, telemetry, _notifier(), log, run_info=info,
                   hooks=Hooks(stop_on_tracking=args.stall == "stop", tracking_hint=hint, recorder=recording))
     log.info("%s", first_line(args, board, controller))
-    realtime = _realtime(args, board, log)
     if realtime is not None:
-        info["realtime"] = realtime
+        for line in realtime.warnings:
+            log.warning("%s", line)
+        log.info("%s", realtime.line())
+        info["realtime"] = realtime.as_record()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda signum, frame: fw.request_stop(signal.Signals(signum).name))
     t_start = time.time()
