@@ -337,10 +337,8 @@ class DxlPort:
 
     def write_frame(self, frame: GoalFrame) -> bool:
         """A tick's sync writes in one write, no reply (dynamixel_wire.GoalFrame)."""
-        if not frame.seal():            # a 2.0 value that needs byte stuffing: the SDK stuffs it
-            return all(self.sync_write(p, *frame.params(p)) for p, *_ in frame.packets)
-        port = self.port
-        ok = port.writePort(frame.buf) == len(frame.buf)
+        port, data = self.port, frame.seal()
+        ok = port.writePort(data) == len(data)
         port.packets_written += len(frame.packets) - 1      # writePort counted one
         self.last_result = 0 if ok else COMM_TX_FAIL
         return ok

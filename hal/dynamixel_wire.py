@@ -7,8 +7,8 @@ its 2.0 CRC and byte stuffing copied byte by byte, and each reply gathered one
 `readPort` call (a pyserial `select()` and `read()`) at a time. Here:
 
 - `GoalFrame`: a bus's sync writes (one per protocol) laid out once in one buffer; a
-  tick fills in the goal bytes in place, seals the checksum and the CRC and sends the
-  frame with one write. On the wire it is the same bytes as the packets sent one after
+  tick fills in the goal bytes in place, seals the checksum and the CRC (and stuffs a
+  2.0 packet that needs it) and sends the frame with one write. On the wire it is the same bytes as the packets sent one after
   the other (a servo parses a byte stream; a 1.0 servo ignores a 2.0 packet's ID).
 - `read_request1`, `take_status1`: a 1.0 READ request built once per servo and its
   status packet found in the bytes that come back, with the SDK's rules (leading noise
@@ -80,27 +80,34 @@ class GoalFrame:
             self.packets.append((protocol, start, len(buf), addr, size, list(ids)))
         self.buf = buf
 
-    def seal(self) -> bool:
-        """Checksums in place; False if a 2.0 packet would need byte stuffing (then it
-        must go through the SDK, which stuffs)."""
-        buf = self.buf
+    def seal(self) -> bytes | bytearray:
+        """The bytes to send: checksums in place. A 2.0 packet with FF FF FD in its body
+        goes byte-stuffed, in a copy (never for goals, whose upper bytes are 0; the SDK
+        4.1.0 would send it unstuffed)."""
+        buf, stuffed = self.buf, False
         for protocol, start, end, *_ in self.packets:
             if protocol == 1:
                 buf[end - 1] = checksum1(buf, start + 2, end - 1)
             else:
-                if buf.find(b"\xff\xff\xfd", start + 7, end - 2) >= 0:
-                    return False
+                stuffed = stuffed or buf.find(b"\xff\xff\xfd", start + 7, end - 2) >= 0
                 crc = crc16(buf, start, end - 2)
                 buf[end - 2], buf[end - 1] = crc & 0xFF, crc >> 8
-        return True
+        if not stuffed:
+            return buf
+        out = bytearray()
+        for protocol, start, end, *_ in self.packets:
+            out += buf[start:end] if protocol == 1 else stuff2(buf[start:end])
+        return out
 
-    def params(self, protocol: int) -> tuple[int, int, list[int]]:
-        """(addr, size, [id, value bytes...]) of one protocol's packet, as the SDK takes them."""
-        for p, start, end, addr, size, _ in self.packets:
-            if p == protocol:
-                first = start + (7 if p == 1 else 12)
-                return addr, size, list(self.buf[first:end - (1 if p == 1 else 2)])
-        raise KeyError(protocol)
+
+def stuff2(packet) -> bytearray:
+    """A sealed 2.0 packet byte-stuffed: FD after every FF FF FD from the instruction on,
+    the length and the CRC made again."""
+    body = bytes(packet[7:-2]).replace(b"\xff\xff\xfd", b"\xff\xff\xfd\xfd")
+    length = len(body) + 2
+    out = bytearray(packet[:5]) + bytes([length & 0xFF, length >> 8]) + body
+    crc = crc16(out)
+    return out + bytes([crc & 0xFF, crc >> 8])
 
 
 def read_request1(dxl_id: int, addr: int, size: int) -> bytes:

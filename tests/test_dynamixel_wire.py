@@ -22,7 +22,7 @@ def test_a_goal_frame_is_both_sync_writes_back_to_back():
     buf[frame.slot[1, 0]:frame.slot[1, 0] + 2] = bytes([0x00, 0x02])     # ID 1: 512
     buf[frame.slot[1, 1]:frame.slot[1, 1] + 2] = bytes([0xFF, 0x03])     # ID 2: 1023
     buf[frame.slot[2, 0]:frame.slot[2, 0] + 2] = bytes([0x00, 0x08])     # ID 3: 2048
-    assert frame.seal()
+    assert frame.seal() is frame.buf            # nothing to stuff: the buffer itself goes
     # 1.0: FF FF FE LEN=(2+1)*2+4=10 83 1E 02 | 01 00 02 | 02 FF 03 | checksum
     p1 = [0xFF, 0xFF, 0xFE, 0x0A, 0x83, 0x1E, 0x02, 0x01, 0x00, 0x02, 0x02, 0xFF, 0x03]
     p1.append(~sum(p1[2:]) & 0xFF)          # 0xFE+0x0A+...+0x03 = 0x2B2: checksum ~0xB2 = 0x4D
@@ -31,14 +31,16 @@ def test_a_goal_frame_is_both_sync_writes_back_to_back():
     p2 = [0xFF, 0xFF, 0xFD, 0x00, 0xFE, 0x0C, 0x00, 0x83, 0x74, 0x00, 0x04, 0x00, 0x03, 0x00, 0x08, 0x00, 0x00]
     crc = crc16(bytes(p2))
     assert bytes(buf) == bytes(p1 + p2 + [crc & 0xFF, crc >> 8])
-    assert frame.params(1) == (30, 2, [0x01, 0x00, 0x02, 0x02, 0xFF, 0x03])
 
 
-def test_a_value_that_needs_byte_stuffing_is_left_to_the_sdk():
+def test_a_value_that_needs_byte_stuffing_goes_stuffed():
     frame = GoalFrame([(2, 116, 4, [1])])
     at = frame.slot[2, 0]
-    frame.buf[at:at + 3] = bytes([0xFF, 0xFF, 0xFD])
-    assert not frame.seal()
+    frame.buf[at:at + 4] = bytes([0xFF, 0xFF, 0xFD, 0x00])
+    # the body 83 74 00 04 00 01 FF FF FD 00 becomes ... 01 FF FF FD FD 00: length 12 + 1 = 13
+    body = [0xFF, 0xFF, 0xFD, 0x00, 0xFE, 0x0D, 0x00, 0x83, 0x74, 0x00, 0x04, 0x00, 0x01, 0xFF, 0xFF, 0xFD, 0xFD, 0x00]
+    crc = crc16(bytes(body))
+    assert bytes(frame.seal()) == bytes(body + [crc & 0xFF, crc >> 8])
 
 
 def status1(dxl_id, error, data):
