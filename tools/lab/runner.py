@@ -431,7 +431,14 @@ class _Dask:
                                       f"trials unfinished; start workers (`dask worker {self.address}`)") from None
                 continue
             for f in done:
-                yield self.futures[f], f.result()
+                try:
+                    # a result still on a worker that dies now is computed again: meanwhile
+                    # the trial is pending again, under the watch above
+                    value = f.result(timeout=WORKERS_CHECK_S)
+                except TimeoutError:
+                    pending.add(f)
+                    continue
+                yield self.futures[f], value
         self.client.close()
 
     def stop(self) -> None:
