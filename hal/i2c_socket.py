@@ -49,6 +49,7 @@ class SocketI2CBus:
         self.timeout_s = timeout_s
         self.closed = False
         self.sock = None
+        self._block_reads: dict[tuple[int, int, int], bytes] = {}
         self._connect()
 
     def _connect(self) -> None:
@@ -88,10 +89,13 @@ class SocketI2CBus:
         return line
 
     def _call(self, **request) -> dict:
+        return self._send(json.dumps(request).encode() + b"\n")
+
+    def _send(self, request: bytes) -> dict:
         if self.closed:
             raise OSError(errno.EBADF, os.strerror(errno.EBADF))
         try:
-            line = self._exchange(json.dumps(request).encode() + b"\n")
+            line = self._exchange(request)
         except OSError as e:     # the server went away or stalled: an I/O error, as a pulled cable
             self._drop()
             why = "timed out" if isinstance(e, (BlockingIOError, TimeoutError)) else e.strerror or e
@@ -128,7 +132,11 @@ class SocketI2CBus:
         self._call(op="write_byte", addr=i2c_addr, reg=register, value=value)
 
     def read_i2c_block_data(self, i2c_addr: int, register: int, length: int, force=None) -> list[int]:
-        return self._field(self._call(op="read_block", addr=i2c_addr, reg=register, length=length), "data")
+        request = self._block_reads.get((i2c_addr, register, length))
+        if request is None:          # the loop asks the same each tick: encoded once
+            request = self._block_reads[i2c_addr, register, length] = json.dumps(
+                {"op": "read_block", "addr": i2c_addr, "reg": register, "length": length}).encode() + b"\n"
+        return self._field(self._send(request), "data")
 
     def write_i2c_block_data(self, i2c_addr: int, register: int, data, force=None) -> None:
         self._call(op="write_block", addr=i2c_addr, reg=register, data=list(data))

@@ -199,3 +199,35 @@ def test_without_the_library_the_error_says_how_to_install_it(tmp_path, capsys, 
     assert main(["run", "--cycles", "1", "--record", str(tmp_path / "run.mcap")]) == 2
     err = capsys.readouterr().err
     assert "pip install" in err and "[foxglove]" in err and "Traceback" not in err
+
+
+@pytest.mark.parametrize("on_wall_clock", [False, True])
+def test_a_writer_behind_is_waited_for_in_a_simulator_and_a_safe_stop_on_the_robot(tmp_path, board12,
+                                                                                    monkeypatch, on_wall_clock):
+    """A loaded machine's simulator makes the backlog's ten seconds of ticks in a fraction
+    of a second: there the loop waits for the writer; on the robot it is a stalled disk."""
+    import time
+    from types import SimpleNamespace
+
+    from polypod import record
+    from polypod.firmware.telemetry import TelemetryError
+    monkeypatch.setattr(record, "BACKLOG_S", 0.0)            # the least backlog: 100 ticks
+    monkeypatch.setattr(record, "BACKLOG_WAIT_S", 0.05)
+    write = record.Recorder._write
+    monkeypatch.setattr(record.Recorder, "_write", lambda self, item: (time.sleep(0.002), write(self, item)))
+    rec = record.Recorder(str(tmp_path / "run.mcap"), board12, on_wall_clock=on_wall_clock)
+    n_j, n_l = len(board12.joints), len(board12.legs)
+    latest = SimpleNamespace(rad=[0.0] * n_j, t_s=[0.0] * n_j)
+    reading = SimpleNamespace(counts=[10] * n_l, states=[1] * n_l)
+    loop = SimpleNamespace(late_s=None, overruns=0, missed=0)
+    stopped = None
+    try:
+        for k in range(400):
+            rec.tick(k * 0.01, k * 0.01, [0.0] * n_j, latest, [True] * n_l, reading, 0.0, 0.0, loop)
+    except TelemetryError as e:
+        stopped = str(e)
+    rec.close()
+    if on_wall_clock:
+        assert stopped and "ticks behind the loop: its disk does not keep up" in stopped
+    else:
+        assert stopped is None and rec.ticks == 400

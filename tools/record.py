@@ -47,7 +47,7 @@ NAN = math.nan
 DEG_PER_RAD = 180.0 / math.pi
 SEPARATOR = "=" * 80           # between a ROS 1 message definition and the types it uses
 BACKLOG_S = 10.0               # ticks the writer may fall behind, in seconds of the loop
-BACKLOG_WAIT_S = 1.0           # then the loop waits this long for it before it stops safely
+BACKLOG_WAIT_S = 1.0           # then the robot's loop waits this long for it before it stops safely
 LEVELS = {logging.DEBUG: 1, logging.INFO: 2, logging.WARNING: 3, logging.ERROR: 4, logging.CRITICAL: 5}
 
 
@@ -193,8 +193,13 @@ class Recorder:
     """Writes a run into an MCAP file. The firmware calls `tick` each walking tick; `attach`
     wraps the telemetry (cycle records, header, summary) and the log; `close` finishes."""
 
-    def __init__(self, path: str, board):
+    def __init__(self, path: str, board, on_wall_clock: bool = True):
+        """`on_wall_clock`: the loop keeps real time (the robot), so a writer that falls
+        behind is a disk that does not keep up, a safe stop; on a virtual clock the loop
+        waits for the writer instead (a simulator makes ten seconds of ticks in a fraction
+        of one on a loaded machine)."""
         require()
+        self.on_wall_clock = on_wall_clock
         from mcap.writer import CompressionType, Writer
         self.path = str(path)
         self.channels = channels_for(board)
@@ -238,9 +243,11 @@ class Recorder:
             self._catch_up()
 
     def _catch_up(self) -> None:
-        """The writer fell behind (a stalled disk): wait a little, then stop safely."""
+        """The writer fell behind: on a virtual clock wait for it while it writes; on the
+        robot (a stalled disk) wait a little, then stop safely."""
         t_end = time.monotonic() + BACKLOG_WAIT_S
-        while self._queue.qsize() > self._max_backlog // 2 and self.error is None and time.monotonic() < t_end:
+        while self._queue.qsize() > self._max_backlog // 2 and self.error is None and self._thread.is_alive() \
+                and (not self.on_wall_clock or time.monotonic() < t_end):
             time.sleep(0.001)
         if self._queue.qsize() > self._max_backlog // 2 and self.error is None:
             self.error = (f"recording {self.path} falls {self._queue.qsize()} ticks behind the loop: its disk does "

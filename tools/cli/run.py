@@ -150,7 +150,7 @@ def run(args) -> int:
     recording = None
     if args.record:
         from polypod.record import Recorder
-        recording = Recorder(args.record, board)
+        recording = Recorder(args.record, board, on_wall_clock=args.hardware or args.realtime)
     publisher = _publisher(args.live_socket, log)
     recorder, telemetry = video.start(args, hal, Telemetry(args.telemetry, publisher),
                                       math.degrees(controller.initial_rad()))
