@@ -87,6 +87,8 @@ def _port_class():
                 # while the reply is on its way; the deadline is unchanged. The bytes
                 # are read from the descriptor pyserial opened (non-blocking), without
                 # its select() before every read.
+                if length <= 0:             # more came than the SDK waited for: nothing to read
+                    return b""
                 data = _read_now(self.ser, length)
                 if not data and self.packet_timeout > 0:
                     left_ms = self.packet_timeout - self.getTimeSinceStart()
@@ -142,7 +144,7 @@ def _port_class():
 
 
 def _read_now(ser, length: int) -> bytes:
-    """What is waiting on pyserial's non-blocking descriptor, up to `length` bytes."""
+    """What is waiting on pyserial's non-blocking descriptor, up to `length` (> 0) bytes."""
     if ser.fd is None:
         raise OSError(errno.EBADF, "the port is closed")
     try:

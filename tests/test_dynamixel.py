@@ -375,6 +375,7 @@ def test_a_joint_outside_its_limits_refuses_to_activate(configured, emu):
 
 def test_one_sync_write_per_protocol_with_goals_by_hand(live, emu, board):
     j, ev, clock = live
+    emu.drain()                                     # the activation's last broadcast logged first
     n0 = len(emu.log)
     goals = [math.radians(10.0)] * 24
     for _ in range(5):

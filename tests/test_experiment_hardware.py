@@ -56,14 +56,35 @@ class Operator:
         return item + "\n"
 
 
+class SweepOperator:
+    """stdin as an operator answers who reads the screen: walks the trials at the A_v in
+    `metres` ({terrain: {a_v: metres}}) and types their displacement, skips the others.
+    A trial asked again (one the loop did not walk at its rate on a loaded machine, not
+    recorded) is answered again."""
+
+    def __init__(self, metres):
+        self.metres, self.asked = metres, 0
+
+    def readline(self):
+        self.asked += 1
+        shown = sys.stderr.getvalue()       # capsys: what the screen shows so far (--json: prompts on stderr)
+        prompt = shown.rstrip("\n").splitlines()[-1]
+        terrain, a_v = re.findall(r"trial \d+ of \d+: terrain (\S+), controller open:(\d+)", shown)[-1]
+        walked = self.metres[terrain].get(int(a_v))
+        if "displacement from the start" in prompt:
+            return f"{walked}\n"
+        return "\n" if walked is not None or PLACE not in prompt else "s\n"
+
+
 def on_robot(robot, monkeypatch, capsys, name, answers, *extra):
-    operator = Operator(answers)
+    operator = answers if isinstance(answers, SweepOperator) else Operator(answers)
     monkeypatch.setattr(sys, "stdin", operator)
     code = main(["experiment", name, "--hardware", "--board", str(robot.board_path), "--trials", "1",
                  "--cycles", "1", "--json", *extra])
     out = capsys.readouterr()
     assert code == 0, out.err
-    assert operator.asked == len(operator.answers), out.err       # every scripted answer was asked for
+    if isinstance(operator, Operator):
+        assert operator.asked == len(operator.answers), out.err       # every scripted answer was asked for
     return json.loads(out.out), out.err
 
 
@@ -140,11 +161,8 @@ def test_an_av_sweep_on_the_robot_is_a_targets_file_identify_reads(robot, tmp_pa
     results, targets = tmp_path / "sweep.jsonl", tmp_path / "mine.toml"
     # metres at A_v 0, 20, 40 per terrain (the A_v identify compares); 10, 30, 50 are skipped
     metres = {"flat": (0.24, 0.288, 0.192), "rugose:0.17": (0.24, 0.36, 0.24), "rugose:0.32": (0.12, 0.18, 0.06)}
-    answers = []
-    for d0, d20, d40 in metres.values():
-        answers += ["", str(d0), "s", "", str(d20), "s", "", str(d40), "s"]
-    answers.append("")
-    out, err = on_robot(robot, monkeypatch, capsys, "av-sweep", answers, "--results", str(results),
+    operator = SweepOperator({terrain: dict(zip((0, 20, 40), m)) for terrain, m in metres.items()})
+    out, err = on_robot(robot, monkeypatch, capsys, "av-sweep", operator, "--results", str(results),
                         "--targets", str(targets))
     rows = {(r["terrain"], r["a_v_deg"]): r for r in out["rows"]}
     assert rows[("flat", 20)]["speed_blc_mean"] == pytest.approx(0.6)       # 0.288 m / 0.48 m
