@@ -93,10 +93,7 @@ def _port_class():
                 if not data and self.packet_timeout > 0:
                     left_ms = self.packet_timeout - self.getTimeSinceStart()
                     if left_ms > 0 and select.select([self.ser.fd], [], [], min(left_ms, 100.0) / 1e3)[0]:
-                        data = _read_now(self.ser, length)
-                        if not data:      # as pyserial says it: readable, yet nothing to read
-                            raise OSError(errno.EIO, "device reports readiness to read but returned no data "
-                                                     "(device disconnected or multiple access on port?)")
+                        data = _read_ready(self.ser, length)
                 if data:
                     self.took(data)
                 return data
@@ -151,6 +148,16 @@ def _read_now(ser, length: int) -> bytes:
         return os.read(ser.fd, length)
     except (BlockingIOError, InterruptedError):
         return b""
+
+
+def _read_ready(ser, length: int) -> bytes:
+    """After select() said readable: the bytes, or the error pyserial raises for nothing
+    there (an adapter unplugged)."""
+    data = _read_now(ser, length)
+    if not data:
+        raise OSError(errno.EIO, "device reports readiness to read but returned no data (device disconnected "
+                                 "or multiple access on port?)")
+    return data
 
 
 def _needs_stuffing(seq) -> bool:
@@ -325,10 +332,7 @@ class DxlPort:
             left_ms = deadline_ms - port.getCurrentTime()
             if left_ms <= 0 or not select.select([fd], [], [], min(left_ms, 100.0) / 1e3)[0]:
                 return b"", COMM_RX_CORRUPT if got else COMM_RX_TIMEOUT, 0
-            data = _read_now(port.ser, max(1, want - len(got)))
-            if not data:
-                raise OSError(errno.EIO, "device reports readiness to read but returned no data "
-                                         "(device disconnected or multiple access on port?)")
+            data = _read_ready(port.ser, max(1, want - len(got)))
             port.took(data)
             got += data
             found, packet = take_status1(got, dxl_id)

@@ -8,8 +8,9 @@ its 2.0 CRC and byte stuffing copied byte by byte, and each reply gathered one
 
 - `GoalFrame`: a bus's sync writes (one per protocol) laid out once in one buffer; a
   tick fills in the goal bytes in place, seals the checksum and the CRC (and stuffs a
-  2.0 packet that needs it) and sends the frame with one write. On the wire it is the same bytes as the packets sent one after
-  the other (a servo parses a byte stream; a 1.0 servo ignores a 2.0 packet's ID).
+  2.0 packet that needs it) and sends the frame with one write. On the wire it is the
+  same bytes as the packets sent one after the other (a servo parses a byte stream; a
+  1.0 servo ignores a 2.0 packet's ID).
 - `read_request1`, `take_status1`: a 1.0 READ request built once per servo and its
   status packet found in the bytes that come back, with the SDK's rules (leading noise
   skipped, another ID's late reply passed over, a bad checksum a corrupt reply).
@@ -19,7 +20,7 @@ transaction.
 """
 from __future__ import annotations
 
-P1_SYNC_WRITE = 0x83
+SYNC_WRITE = 0x83           # the instruction, in both protocols
 P1_READ = 0x02
 P1_MAX_PACKET = 250        # the SDK's TXPACKET_MAX_LEN: the longest packet the servos take
 BROADCAST = 0xFE
@@ -67,10 +68,10 @@ class GoalFrame:
                 length = body + 4
                 if length + 4 > P1_MAX_PACKET:
                     raise ValueError(f"a 1.0 sync write to {len(ids)} servos is longer than {P1_MAX_PACKET} bytes")
-                buf += bytes([0xFF, 0xFF, BROADCAST, length, P1_SYNC_WRITE, addr, size])
+                buf += bytes([0xFF, 0xFF, BROADCAST, length, SYNC_WRITE, addr, size])
             else:
                 length = body + 7
-                buf += bytes([0xFF, 0xFF, 0xFD, 0x00, BROADCAST, length & 0xFF, length >> 8, P1_SYNC_WRITE,
+                buf += bytes([0xFF, 0xFF, 0xFD, 0x00, BROADCAST, length & 0xFF, length >> 8, SYNC_WRITE,
                               addr & 0xFF, addr >> 8, size & 0xFF, size >> 8])
             for k, dxl_id in enumerate(ids):
                 buf.append(dxl_id)

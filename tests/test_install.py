@@ -140,6 +140,7 @@ def test_every_hardware_command_works_against_the_emulator_from_a_plain_install(
     bench = run_installed(installed, "bench", "--quick", "--board", "centipede8")
     assert bench.returncode == 0, bench.stderr
     assert "hardware" in bench.stdout and "bytes written" in bench.stdout
+    assert "run --hardware against polypod emulate" in bench.stdout and "ms a tick" in bench.stdout
 
     proc.send_signal(signal.SIGINT)
     assert proc.wait(timeout=10) == 0

@@ -60,6 +60,7 @@ def bench_cmd(args) -> int:
     print(f"polypod run: first tick {startup_s():.2f} s after start (target <= 0.5 s)")
     print("footprint on the robot's computer:")
     from polypod.lab.bench_footprint import run as footprint
-    for line in footprint(names[0], args.against, rounds=1 if args.quick else 3):
+    quick = {"rounds": 1, "rates_hz": (50,), "window_s": 3.0} if args.quick else {"rounds": 3}
+    for line in footprint(names[0], args.against, **quick):
         print(f"  {line}")
     return 0

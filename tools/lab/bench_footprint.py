@@ -48,7 +48,7 @@ def _memory_mib(pid: int) -> dict[str, float]:
     return out
 
 
-def walk(env: dict, board_name: str, rate_hz: int) -> dict:
+def walk(env: dict, board_name: str, rate_hz: int, window_s: float = WINDOW_S) -> dict:
     """One `run --hardware` against its own `polypod emulate`, watched from outside."""
     py = [sys.executable, "-m", "polypod"]
     with tempfile.TemporaryDirectory(prefix="polypod-bench-fp-") as tmp:
@@ -63,7 +63,7 @@ def walk(env: dict, board_name: str, rate_hz: int) -> dict:
                                   stdout=subprocess.PIPE, stderr=subprocess.PIPE, stdin=subprocess.DEVNULL)
             time.sleep(WARMUP_S)
             cpu0, w0 = _cpu_s(fw.pid), time.monotonic()
-            time.sleep(WINDOW_S)
+            time.sleep(window_s)
             cpu1, w1 = _cpu_s(fw.pid), time.monotonic()
             memory = _memory_mib(fw.pid)
             fw.send_signal(signal.SIGINT)
@@ -96,7 +96,8 @@ def _fmt(runs: list[dict], key: str, scale: float = 1.0, digits: int = 2) -> str
     return f"{statistics.median(values):.{digits}f}" if values else "-"
 
 
-def run(board_name: str, against: str | None = None, rounds: int = 2) -> list[str]:
+def run(board_name: str, against: str | None = None, rounds: int = 2, rates_hz=RATES_HZ,
+        window_s: float = WINDOW_S) -> list[str]:
     sides = {"this tree": dict(os.environ)}
     with tempfile.TemporaryDirectory(prefix="polypod-bench-ref-") as ref:
         if against:
@@ -104,17 +105,17 @@ def run(board_name: str, against: str | None = None, rounds: int = 2) -> list[st
             env = dict(os.environ)
             env["PYTHONPATH"] = os.pathsep.join([ref, *filter(None, [env.get("PYTHONPATH")])])
             sides = {f"against {Path(against).name}": env, **sides}
-        walks = {(side, rate): [] for side in sides for rate in RATES_HZ}
+        walks = {(side, rate): [] for side in sides for rate in rates_hz}
         speeds = {side: [] for side in sides}
         for _ in range(rounds):                       # alternating, so the machine's load falls on both
             for side, env in sides.items():
-                for rate in RATES_HZ:
-                    walks[side, rate].append(walk(env, board_name, rate))
+                for rate in rates_hz:
+                    walks[side, rate].append(walk(env, board_name, rate, window_s))
                 speeds[side].append(_sim_speed(env))
     lines = [f"run --hardware against polypod emulate ({board_name}), watched through /proc, medians of "
-             f"{rounds} runs each, alternating ({WINDOW_S:g} s windows after {WARMUP_S:g} s):"]
+             f"{rounds} runs each, alternating ({window_s:g} s windows after {WARMUP_S:g} s):"]
     for side in sides:
-        for rate in RATES_HZ:
+        for rate in rates_hz:
             runs = walks[side, rate]
             errors = [r["error"] for r in runs if "error" in r]
             if errors:
@@ -129,7 +130,7 @@ def run(board_name: str, against: str | None = None, rounds: int = 2) -> list[st
                      f"{statistics.median(speeds[side]):.0f} simulated s per wall s (target >= 100)")
     if against:
         old, new = sides
-        for rate in RATES_HZ:
+        for rate in rates_hz:
             a = statistics.median(r["cpu_per_tick_ms"] for r in walks[old, rate] if "error" not in r)
             b = statistics.median(r["cpu_per_tick_ms"] for r in walks[new, rate] if "error" not in r)
             lines.append(f"  CPU a tick at {rate} Hz, this tree / {old.split()[-1]}: {b / a:.2f}x (target <= 0.33x)")
