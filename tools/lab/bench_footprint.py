@@ -82,8 +82,13 @@ def walk(env: dict, board_name: str, rate_hz: int, window_s: float = WINDOW_S) -
 
 
 def _install(tree: str, into: str) -> None:
-    subprocess.run([sys.executable, "-m", "pip", "install", "-q", "--no-deps", "--no-build-isolation",
-                    "--target", into, tree], check=True, capture_output=True)
+    done = subprocess.run([sys.executable, "-m", "pip", "install", "-q", "--no-deps", "--no-build-isolation",
+                           "--target", into, tree], capture_output=True, text=True)
+    if done.returncode:
+        why = (done.stderr.strip().splitlines() or ["no output"])[-1]
+        raise ValueError(f"--against {tree}: pip could not install it ({why}); give a polypod checkout")
+    if not os.path.isfile(os.path.join(into, "polypod", "__init__.py")):
+        raise ValueError(f"--against {tree}: it installs no polypod package; give a polypod checkout")
 
 
 def _sim_speed(env: dict) -> float:
@@ -131,9 +136,10 @@ def run(board_name: str, against: str | None = None, rounds: int = 2, rates_hz=R
     if against:
         old, new = sides
         for rate in rates_hz:
-            a = statistics.median(r["cpu_per_tick_ms"] for r in walks[old, rate] if "error" not in r)
-            b = statistics.median(r["cpu_per_tick_ms"] for r in walks[new, rate] if "error" not in r)
-            lines.append(f"  CPU a tick at {rate} Hz, this tree / {old.split()[-1]}: {b / a:.2f}x (target <= 0.33x)")
+            a, b = ([r["cpu_per_tick_ms"] for r in walks[side, rate] if "error" not in r] for side in (old, new))
+            if a and b:
+                lines.append(f"  CPU a tick at {rate} Hz, this tree / {old.split()[-1]}: "
+                             f"{statistics.median(b) / statistics.median(a):.2f}x (target <= 0.33x)")
         lines.append(f"  kinematic simulator, this tree / {old.split()[-1]}: "
                      f"{statistics.median(speeds[new]) / statistics.median(speeds[old]):.2f}x")
     return lines

@@ -1,0 +1,29 @@
+"""The footprint bench's plumbing (polypod.lab.bench_footprint): what it reads from /proc
+and how it refuses a tree to compare with. Its figures are benchmarks, never asserted."""
+import os
+import time
+
+import pytest
+
+from polypod.cli import main
+from polypod.lab import bench_footprint
+
+
+def test_it_reads_a_process_cpu_and_memory_from_proc():
+    before = bench_footprint._cpu_s(os.getpid())
+    t_end = time.process_time() + 0.3
+    while time.process_time() < t_end:
+        pass
+    assert bench_footprint._cpu_s(os.getpid()) - before >= 0.2       # clock ticks: 10 ms each
+    memory = bench_footprint._memory_mib(os.getpid())
+    assert 10 < memory["VmRSS"] < 4096 and memory["VmLck"] >= 0
+
+
+def test_a_tree_to_compare_with_must_be_a_polypod_checkout(tmp_path, capsys):
+    assert main(["bench", "--quick", "--against", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == (f"polypod: error: --against {tmp_path}: not a polypod source tree (no pyproject.toml there); "
+                   "give a checkout, e.g. git worktree add /tmp/old <commit>")
+    (tmp_path / "pyproject.toml").write_text('[project]\nname = "other"\nversion = "1"\n')
+    with pytest.raises(ValueError, match="installs no polypod package"):
+        bench_footprint._install(str(tmp_path), str(tmp_path / "site"))
