@@ -118,6 +118,17 @@ def enter(priority: int, cpus: tuple[int, ...] = ()) -> Realtime:
     return got
 
 
+def process_memory_mib(pid: int | str = "self", proc: str = "/proc") -> dict[str, float]:
+    """{"resident": MiB, "locked": MiB} of a process (VmRSS, VmLck of its status file)."""
+    out = {}
+    with open(f"{proc}/{pid}/status", encoding="utf-8") as f:
+        for line in f:
+            key, _, value = line.partition(":")
+            if key in ("VmRSS", "VmLck"):
+                out["resident" if key == "VmRSS" else "locked"] = int(value.split()[0]) / 1024
+    return out
+
+
 class QuietCollector:
     """Automatic collection off while walking; `collect()` at the points chosen for it."""
 

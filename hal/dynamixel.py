@@ -155,7 +155,6 @@ class DynamixelJoints:
                          "transactions": 0}
         self.clamps_by_joint = {j.name: 0 for j in board.joints}
         self._out: list[float | None] = [None] * len(self.servos)
-        self._failing = 0          # servos with failing_since set: none, nearly always
         self._pose: list[float] | None = None
 
     # ---------------------------------------------------------- lifecycle
@@ -387,7 +386,7 @@ class DynamixelJoints:
             self._xl_sync_read(bus, [s for s in bus.xl if not s.faulted], now, out, positions=True, health=health)
         # the one other transaction of this tick
         failing = [s for s in bus.servos if s.failing_since is not None and not s.faulted
-                   and not (self.sync_read_xl and s.model.protocol == 2)] if self._failing else None
+                   and not (self.sync_read_xl and s.model.protocol == 2)]
         if failing:
             s = min(failing, key=lambda s: s.failing_since)
             self.counters["retries"] += 1
@@ -460,9 +459,7 @@ class DynamixelJoints:
             self._judge(s, error_names(2, error, s.hw_bits))
 
     def _answered(self, s: _Servo, now: float) -> None:
-        if s.failing_since is not None:
-            s.failing_since = None
-            self._failing -= 1
+        s.failing_since = None
         s.heard_t = now
 
     def _failed(self, bus: _Bus, s: _Servo, now: float, error) -> None:
@@ -473,7 +470,6 @@ class DynamixelJoints:
             # silent since its last valid reply, not since this read: a servo read every
             # few ticks may have been silent for most of that already
             s.failing_since = now if s.heard_t is None else s.heard_t
-            self._failing += 1
             why = "no reply" if error is None else f"bad status 0x{error:02X}"
             self.emit("dropped_reply", joint=s.name, id=s.id, bus=bus.cfg.name, message=f"{s.name}: {why}")
         if now - s.failing_since >= bus.cfg.error_budget_s:

@@ -60,7 +60,7 @@ class GoalFrame:
     def __init__(self, groups):
         buf = bytearray()
         self.slot: dict[tuple[int, int], int] = {}
-        self.packets = []            # (protocol, start, end, addr, size, ids)
+        self.packets = []            # (protocol, start, end) in buf
         for protocol, addr, size, ids in groups:
             start = len(buf)
             body = len(ids) * (1 + size)
@@ -78,7 +78,7 @@ class GoalFrame:
                 self.slot[protocol, k] = len(buf)
                 buf += bytes(size)
             buf += bytes(1 if protocol == 1 else 2)
-            self.packets.append((protocol, start, len(buf), addr, size, list(ids)))
+            self.packets.append((protocol, start, len(buf)))
         self.buf = buf
 
     def seal(self) -> bytes | bytearray:
@@ -86,7 +86,7 @@ class GoalFrame:
         goes byte-stuffed, in a copy (never for goals, whose upper bytes are 0; the SDK
         4.1.0 would send it unstuffed)."""
         buf, stuffed = self.buf, False
-        for protocol, start, end, *_ in self.packets:
+        for protocol, start, end in self.packets:
             if protocol == 1:
                 buf[end - 1] = checksum1(buf, start + 2, end - 1)
             else:
@@ -96,7 +96,7 @@ class GoalFrame:
         if not stuffed:
             return buf
         out = bytearray()
-        for protocol, start, end, *_ in self.packets:
+        for protocol, start, end in self.packets:
             out += buf[start:end] if protocol == 1 else stuff2(buf[start:end])
         return out
 

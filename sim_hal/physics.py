@@ -5,7 +5,7 @@ of sim_hal/physics_params.py. Servos are position actuators with their stall tor
 and no-load speed; the firmware's goals arrive at its loop rate and hold between
 ticks while the physics steps at `params.timestep_s`. The toe touch sensor's normal
 load becomes MPR121-like counts, and contact states come from the one HAL function
-`contact_state`. Terrain: a plane when flat, otherwise the blocks of the shared
+`contact_states`. Terrain: a plane when flat, otherwise the blocks of the shared
 generator (sim_hal/terrain.py) as boxes, re-laid under the robot as it walks (a
 square field around its centre, so there is no edge to walk off).
 
@@ -17,7 +17,7 @@ import math
 
 import numpy as np
 
-from polypod.hal.interfaces import ContactReading, Hal, HalConfigError, contact_state
+from polypod.hal.interfaces import ContactReading, Hal, HalConfigError, contact_states
 from polypod.sim.clock import VirtualClock
 from polypod.sim.counts import counts_model
 from polypod.sim.mjcf import block_window, build_mjcf, derive
@@ -61,7 +61,7 @@ class _Contacts:
 
     def read(self) -> ContactReading:
         counts, below = self._sim.toe_counts(), self._sim._contact_below
-        return ContactReading([contact_state(c, th, below) for c, th in zip(counts, self._sim._thresholds)], counts)
+        return ContactReading(contact_states(counts, self._sim._thresholds, below), counts)
 
 
 class PhysicsSim(Hal):

@@ -6,6 +6,7 @@ import time
 import pytest
 
 from polypod.cli import main
+from polypod.firmware.realtime import process_memory_mib
 from polypod.lab import bench_footprint
 
 
@@ -15,8 +16,8 @@ def test_it_reads_a_process_cpu_and_memory_from_proc():
     while time.process_time() < t_end:
         pass
     assert bench_footprint._cpu_s(os.getpid()) - before >= 0.2       # clock ticks: 10 ms each
-    memory = bench_footprint._memory_mib(os.getpid())
-    assert 10 < memory["VmRSS"] < 4096 and memory["VmLck"] >= 0
+    memory = process_memory_mib(os.getpid())
+    assert 10 < memory["resident"] < 4096 and memory["locked"] >= 0
 
 
 def test_a_tree_to_compare_with_must_be_a_polypod_checkout(tmp_path, capsys):

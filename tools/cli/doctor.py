@@ -311,17 +311,6 @@ def realtime_findings(board, sysfs_root: str, unit_path: str = "/etc/systemd/sys
     return out
 
 
-def process_memory_mib(pid: int, proc: str = "/proc") -> dict[str, float]:
-    """{"resident": MiB, "locked": MiB} of a process, from its status file."""
-    out = {}
-    with open(f"{proc}/{pid}/status", encoding="utf-8") as f:
-        for line in f:
-            key, _, value = line.partition(":")
-            if key in ("VmRSS", "VmLck"):
-                out["resident" if key == "VmRSS" else "locked"] = int(value.split()[0]) / 1024
-    return out
-
-
 def running_loops(proc: str = "/proc") -> list[int]:
     """Process IDs of the `polypod run` processes on this machine (the service's included)."""
     pids = []
@@ -343,6 +332,7 @@ def running_loops(proc: str = "/proc") -> list[int]:
 
 def memory_findings(proc: str = "/proc") -> list[Finding]:
     """What a running loop holds: its resident memory and the part locked (mlockall)."""
+    from polypod.firmware.realtime import process_memory_mib
     out = []
     for pid in running_loops(proc):
         try:

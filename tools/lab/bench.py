@@ -144,6 +144,7 @@ def startup_s() -> float:
 def rss_over_hour(board) -> tuple[float, float, float]:
     """RSS (MiB) after 1/10 and all of a simulated hour of a run until stopped (as the
     service runs), and the wall time it took."""
+    from polypod.firmware.realtime import process_memory_mib
     from polypod.firmware.runtime import Firmware
     from polypod.firmware.telemetry import Telemetry
     from polypod.sim.kinematic import KinematicSim
@@ -155,7 +156,7 @@ def rss_over_hour(board) -> tuple[float, float, float]:
     class Probe(Telemetry):
         def write(self, kind, record):
             if kind == "cycle" and record["cycle"] in (cycles // 10, cycles):
-                marks[record["cycle"]] = _rss_mib()
+                marks[record["cycle"]] = process_memory_mib()["resident"]
                 if record["cycle"] == cycles:
                     fw.request_stop("simulated hour done")
 
@@ -164,13 +165,6 @@ def rss_over_hour(board) -> tuple[float, float, float]:
     t0 = time.perf_counter()
     fw.run(None)
     return marks.get(cycles // 10, math.nan), marks.get(cycles, math.nan), time.perf_counter() - t0
-
-
-def _rss_mib() -> float:
-    with open("/proc/self/statm") as f:
-        pages = int(f.read().split()[1])
-    import resource
-    return pages * resource.getpagesize() / 2**20
 
 
 def _quiet():

@@ -24,6 +24,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from polypod.firmware.realtime import process_memory_mib
+
 WARMUP_S = 3.0          # past start-up and the start ramp
 WINDOW_S = 8.0
 RATES_HZ = (50, 100)
@@ -36,16 +38,6 @@ def _cpu_s(pid: int) -> float:
     with open(f"/proc/{pid}/stat") as f:
         fields = f.read().rsplit(")", 1)[1].split()
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")   # utime, stime
-
-
-def _memory_mib(pid: int) -> dict[str, float]:
-    out = {}
-    with open(f"/proc/{pid}/status") as f:
-        for line in f:
-            key, _, value = line.partition(":")
-            if key in ("VmRSS", "VmLck"):
-                out[key] = int(value.split()[0]) / 1024
-    return out
 
 
 def walk(env: dict, board_name: str, rate_hz: int, window_s: float = WINDOW_S) -> dict:
@@ -65,7 +57,7 @@ def walk(env: dict, board_name: str, rate_hz: int, window_s: float = WINDOW_S) -
             cpu0, w0 = _cpu_s(fw.pid), time.monotonic()
             time.sleep(window_s)
             cpu1, w1 = _cpu_s(fw.pid), time.monotonic()
-            memory = _memory_mib(fw.pid)
+            memory = process_memory_mib(fw.pid)
             fw.send_signal(signal.SIGINT)
             out, err = fw.communicate(timeout=60)
         finally:
@@ -77,7 +69,7 @@ def walk(env: dict, board_name: str, rate_hz: int, window_s: float = WINDOW_S) -
         return {"error": (err.strip().splitlines() or ["no output"])[-1]}
     ticks = rate_hz * (w1 - w0)
     return {"cpu_per_tick_ms": 1e3 * (cpu1 - cpu0) / ticks, "cpu_share": (cpu1 - cpu0) / (w1 - w0),
-            "rss_mib": memory.get("VmRSS"), "locked_mib": memory.get("VmLck"),
+            "rss_mib": memory.get("resident"), "locked_mib": memory.get("locked"),
             "first_tick_s": summary["first_tick_unix_s"] - t_spawn, "missed": summary.get("missed_periods")}
 
 
