@@ -144,6 +144,8 @@ class AX:
     PROTOCOL_1 = True
     TORQUE_ENABLE, GOAL, SPEED, TORQUE_LIMIT, PRESENT, VOLTAGE, TEMPERATURE = 24, 30, 32, 34, 36, 42, 43
     REGISTERED, MOVING, SIZE = 44, 46, 50
+    SLOPE_CW, SLOPE_CCW, PRESENT_SPEED, PRESENT_LOAD = 28, 29, 38, 40
+    SPEED_UNIT_RPM = 0.111      # Moving Speed and Present Speed
     READ_ONLY = set(range(0, 3)) | set(range(36, 47))
     EEPROM_END = 24
     RESET = {0: 12, 2: 24, 3: 1, 4: 1, 5: 250, 6: 0, 8: 0xFF, 9: 3, 11: 70, 12: 60, 13: 140, 14: 0xFF, 15: 3,
@@ -160,6 +162,8 @@ class XL:
     WATCHDOG_FIRED = 0xFF
     PROFILE_ACC, PROFILE_VEL, GOAL, MOVING, PRESENT, VOLTAGE, TEMPERATURE = 108, 112, 116, 122, 132, 144, 146
     MAX_VOLTAGE, MIN_VOLTAGE = 32, 34
+    PWM_LIMIT, P_GAIN, PRESENT_LOAD, PRESENT_VELOCITY = 36, 84, 126, 128
+    SPEED_UNIT_RPM = 0.229      # Profile Velocity and Present Velocity
     PROTOCOL_1 = False
     SIZE = 148           # up to Backup Ready (147); MX (2.0) ends at 146
     READ_ONLY = set(range(0, 7)) | {69, 70} | set(range(120, 148))
@@ -243,6 +247,11 @@ class Servo:
         self.goal_history: list[tuple[float, int]] = []
         self.refused_goals: list[int] = []     # goals outside the servo's limits (not applied)
         self.torque_history: list[tuple[float, int]] = []   # (time, torque enable written)
+        # a body model that moves it (emulators/physics_robot.py): told of every change to
+        # the table (`table_changed(servo)`) and asked for the present state before each
+        # read (`present(servo)` sets `_pos` and the present registers); None: the servo
+        # runs to its goal at its no-load speed
+        self.body = None
         self._pos = float(self.centre_ticks)
         self._t_last = self._heard_t = time.monotonic()
         self._set(self.t.GOAL, self.psize, self.centre_ticks)
@@ -308,6 +317,11 @@ class Servo:
             self.table[XL.HW_ERROR] = bits
             if bits & self.table[XL.SHUTDOWN]:
                 self.table[XL.TORQUE_ENABLE] = 0
+        self._changed()
+
+    def _changed(self) -> None:
+        if self.body is not None:
+            self.body.table_changed(self)
 
     @property
     def present_ticks(self) -> int:
@@ -350,12 +364,15 @@ class Servo:
                 self._move(fires)
                 self.table[XL.BUS_WATCHDOG] = XL.WATCHDOG_FIRED
                 self._set(XL.GOAL, 4, int(round(self._pos)))
+                self._changed()
         self._move(now)
 
     def _move(self, now: float) -> None:
         dt, self._t_last = max(0.0, now - self._t_last), max(self._t_last, now)
         moving = self.torque_on and (not self.ax or self._get(AX.TORQUE_LIMIT, 2) > 0)
-        if moving:
+        if self.body is not None:
+            self.body.present(self)
+        elif moving:
             goal = self._get(self.t.GOAL, self.psize)
             step = self.spec.speed_deg_s * self.spec.ticks_per_deg * dt
             delta = goal - self._pos
@@ -429,6 +446,7 @@ class Servo:
             self.goal_history.append((time.monotonic(), self._get(goal, self.psize)))
         if addr <= self.t.TORQUE_ENABLE < end:
             self.torque_history.append((time.monotonic(), self.table[self.t.TORQUE_ENABLE]))
+        self._changed()
         return 0
 
     def _limits(self) -> tuple[int, int]:
@@ -471,6 +489,7 @@ class Servo:
         self._hw_error = 0
         self._set(self.t.GOAL, self.psize, int(round(self._pos)))
         self._store_present()
+        self._changed()
 
     def reboot(self) -> None:
         self.table[XL.HW_ERROR] = 0
@@ -479,6 +498,7 @@ class Servo:
         self.table[XL.TORQUE_ENABLE] = 0
         self._advance()
         self._set(XL.GOAL, 4, int(round(self._pos)))
+        self._changed()
 
 
 def ax12a(dxl_id: int, baud: int = 1_000_000) -> Servo:

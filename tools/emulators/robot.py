@@ -145,12 +145,18 @@ class VirtualRobot:
         return self.emulator.path
 
     def refresh(self) -> None:
-        """Each toe's counts from where its lift servo is now (or the robot held up)."""
+        """Each toe's reading from how far it is off the ground (or the robot held up)."""
         with self.emulator.lock:
-            for chip, electrode, servo, side, orientation in self._legs:
-                angle_deg = orientation * (servo.present_ticks - servo.centre_ticks) / servo.spec.ticks_per_deg
-                up = 1.0 if self.held else min(1.0, max(0.0, side * angle_deg / LIFT_CLEAR_DEG))
+            for k, (chip, electrode, _, _, _) in enumerate(self._legs):
+                up = 1.0 if self.held else self.toe_up(k)
                 if self.fsr:
                     chip.set_input_v(electrode, FSR_LOADED_V + up * (FSR_UNLOADED_V - FSR_LOADED_V))
                 else:
                     chip.set_filtered(electrode, round(GROUNDED_COUNTS + up * (SUSPENDED_COUNTS - GROUNDED_COUNTS)))
+
+    def toe_up(self, k: int) -> float:
+        """How far leg k's toe is off the ground, 0 (carrying its share) to 1 (in the air):
+        here from where its module's lift servo holds it."""
+        _, _, servo, side, orientation = self._legs[k]
+        angle_deg = orientation * (servo.present_ticks - servo.centre_ticks) / servo.spec.ticks_per_deg
+        return min(1.0, max(0.0, side * angle_deg / LIFT_CLEAR_DEG))

@@ -1,0 +1,282 @@
+"""A virtual robot with a body and a ground: the emulated servos and toe chips of
+`VirtualRobot`, moved by the MuJoCo model of the board on the wall clock
+(`polypod emulate --physics`).
+
+What is the emulators' own and what is the world's:
+- the servos keep their control tables, protocol and faults (dynamixel_emulator.py).
+  Each joint is driven by the servo's own position controller as its table sets it:
+  torque on or off (off: limp), the P gain (X series: Position P Gain against its
+  factory value; AX: the compliance slope against its factory 32), the torque cap
+  (AX: Torque Limit; X: PWM Limit against its factory 885), and a goal approached at
+  the profile velocity (X: Profile Velocity, AX: Moving Speed; 0 = at once). Present
+  position, speed and load come from the model; a joint held at its torque cap for
+  OVERLOAD_S raises the servo's own overload error, which its shutdown bits act on.
+- the toes read how far each toe's touch sensor is loaded in the model: unloaded is
+  in the air, `toe_full_load_frac` of a module's weight pressed home (the same rule
+  and parameter as the physics simulator's toes), through the chip models.
+- the body and the ground are the physics simulator's model (sim_hal/physics.py), so
+  a walk here and in `--sim physics` meet the same world; the hardware path between
+  (protocol, timing, orientations, offsets, calibration) is what differs.
+
+The true horn offsets (each servo's horn seated off its centre, as on a real robot)
+turn a servo's ticks into the model's joint angle: angle = (ticks - centre) /
+(orientation x ticks a radian) - offset, the inverse of what the firmware writes.
+The calibration file the emulator writes holds them, as `calibrate zero` would find.
+
+Placement and motion capture: a walk is the span from the first servo's torque on to
+the last one's torque off. When a walk ends, the true body pose of the walk goes to the
+tracking file (time_s, x_m, y_m, z_m, yaw_deg; as `experiment --hardware --tracking`
+reads) and the robot is put back at the start, straight, on the next of
+`terrain_seeds` terrains (seed, seed + 1, ...; as trial j of an experiment walks seed
++ j): the operator's hands between trials.
+"""
+from __future__ import annotations
+
+import math
+import os
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+from polypod.emulators import serve_promptly
+from polypod.emulators.dynamixel_emulator import AX, XL
+from polypod.emulators.robot import VirtualRobot
+
+STEP_PERIOD_S = 0.002       # the world is stepped to the wall clock this often (a servo's own loop is ~1 kHz)
+OVERLOAD_S = 1.0            # ASSUMPTION: a servo held at its torque cap this long reports overload (e-manual:
+                            # "persistent load exceeding its maximum output"; the time is not given)
+MAX_LAG_S = 0.25            # the world this far behind the wall clock: the machine cannot keep up, stop
+TRACK_PERIOD_S = 0.01       # motion-capture samples at 100 Hz
+AX_FACTORY_SLOPE = 32       # AX compliance slope, factory value (e-manual)
+X_FACTORY_PWM = 885         # X series PWM Limit, factory value (e-manual)
+
+
+class WorldBehind(RuntimeError):
+    """The physics could not be stepped as fast as the wall clock."""
+
+
+class PhysicsRobot(VirtualRobot):
+    """`VirtualRobot` whose servos and toes are the MuJoCo model's. `terrain`: a terrain
+    spec as `polypod run --terrain` takes; `seed`: its first seed (and the toe chips'
+    noise); `terrain_seeds`: how many terrains the placements cycle through; `params`:
+    the model's PhysicsParams; `world_overrides`: board overrides that change the
+    world's robot only (a robot unlike its board: `KEY=VALUE` strings);
+    `horn_offsets_rad`: {joint name: true horn offset}; `tracking`: the tracking file."""
+
+    def __init__(self, board, directory, seed: int = 0, terrain: str = "flat", terrain_seeds: int = 1,
+                 params=None, world_overrides=(), horn_offsets_rad=None, tracking=None):
+        super().__init__(board, directory, seed)
+        from polypod.boards import load_board
+        from polypod.sim.physics import PhysicsSim
+        from polypod.sim.terrain import make_terrain
+        self.terrain_spec, self.first_seed, self.terrain_seeds = terrain, int(seed), max(1, int(terrain_seeds))
+        body = load_board(board.path, tuple(world_overrides)) if world_overrides else board
+        self.world = PhysicsSim(body, make_terrain(terrain, seed), seed, params=params)
+        self._make_terrain = make_terrain
+        self.placements = 0
+        self.terrain_now = f"terrain {terrain}, seed {seed}"
+        self.horn_offsets_rad = {j.name: 0.0 for j in board.joints} | dict(horn_offsets_rad or {})
+        self.tracking = Path(tracking) if tracking else self.directory / "tracking.csv"
+        m = self.world.model
+        import mujoco
+        self._dof = np.array([m.jnt_dofadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, j.name)]
+                              for j in board.joints])
+        n = len(board.joints)
+        self._kp = m.actuator_gainprm[:, 0].copy()       # the model's servo at its factory gain
+        self._tau = m.actuator_forcerange[:, 1].copy()   # and its stall torque
+        # each servo's controller as its table sets it (table_changed), model angles
+        self._on, self._goal, self._gain = np.zeros(n, bool), np.zeros(n), np.zeros(n)
+        self._cap, self._speed = np.zeros(n), np.full(n, np.inf)
+        self._target, self._saturated_s = np.zeros(n), np.zeros(n)
+        # per joint in board order (= the model's actuator order): ticks a radian x orientation, offset
+        by_id = {s.id: s for s in self.servos}
+        self._servos = [by_id[j.id] for j in board.joints]
+        self._index = {id(s): k for k, s in enumerate(self._servos)}
+        self._scale = np.array([j.orientation * by_id[j.id].spec.ticks_per_deg * 180.0 / math.pi
+                                for j in board.joints])
+        self._offset = np.array([self.horn_offsets_rad[j.name] for j in board.joints])
+        self._inv_full_load = 1.0 / self.world._full_load_n
+        self._snapshot()
+        for s in self._servos:
+            s.body = self
+            self.table_changed(s)
+            s._advance()
+        self._walking = False
+        self._track: list[tuple[float, float, float, float, float]] = []
+        self._walk_unix_s = 0.0
+        self._stop = threading.Event()
+        self._thread = None
+        self.failure: str | None = None      # why the world stopped (it could not keep up)
+        self.failed = threading.Event()
+        # what `report()` says: the world's lag behind the wall clock and the time stepping took
+        self._lags_s: list[float] = []
+        self._stepped_sim_s = self._stepping_wall_s = 0.0
+        self._busy = 0.0           # share of the wall clock spent stepping, smoothed over ~1 s
+
+    # ---------------------------------------------------------------- lifecycle
+    def __enter__(self) -> "PhysicsRobot":
+        super().__enter__()
+        self._thread = threading.Thread(target=self._run, name="physics", daemon=True)
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=2)
+        super().__exit__(*exc)
+
+    def calibration_text(self) -> str:
+        """What `calibrate zero` and `contacts` would find on this robot: its true horn offsets."""
+        from polypod.boards import format_calibration
+        sensor = self.board.sensors.model
+        return format_calibration(
+            {name: math.degrees(v) for name, v in self.horn_offsets_rad.items()},
+            {leg.name: sensor.default_threshold_counts for leg in self.board.legs},
+            {"board": self.board.name, "tool": "polypod emulate --physics"}, sensor.contact_below)
+
+    # ---------------------------------------------------------------- the world's clock
+    def _run(self) -> None:
+        serve_promptly()
+        last = time.monotonic()
+        try:
+            while not self._stop.wait(STEP_PERIOD_S):
+                now = time.monotonic()
+                lag = now - last
+                # behind and busy: the stepping itself takes the wall clock (a pause of the
+                # whole process, also behind, is caught up in one step and only reported)
+                if lag > MAX_LAG_S and self._busy > 0.9:
+                    raise WorldBehind(f"the physics fell {lag:.2f} s behind the wall clock (it steps at "
+                                      f"{self.real_time_factor():.1f}x real time on this machine): this machine "
+                                      "cannot keep up; stop what else runs on it or emulate a smaller board")
+                self._lags_s.append(lag)
+                placed = self.step(lag)
+                took = time.monotonic() - now
+                self._stepping_wall_s += took
+                if not placed:
+                    self._busy += min(1.0, lag) * (min(1.0, took / max(lag, 1e-6)) - self._busy)
+                last = time.monotonic() if placed else now    # the hands' time is not the world's
+        except WorldBehind as e:
+            self.failure = str(e)
+            self.failed.set()
+
+    def real_time_factor(self) -> float:
+        """Simulated seconds stepped per wall-clock second spent stepping (1 = just keeps up)."""
+        return self._stepped_sim_s / self._stepping_wall_s if self._stepping_wall_s else math.inf
+
+    def report(self) -> str:
+        """One line on how the world kept up so far."""
+        lags = np.array(self._lags_s[-100_000:] or [0.0]) * 1e3
+        return (f"physics: real-time factor {self.real_time_factor():.1f}, lag behind the wall clock median "
+                f"{np.median(lags):.1f} ms, p99 {np.percentile(lags, 99):.1f} ms, max {lags.max():.1f} ms")
+
+    def step(self, dt_s: float) -> bool:
+        """The world `dt_s` further under the servos' controllers, then what the servos
+        and toes report from it, overloads, the walk's track. True if a walk ended and
+        the robot was put back at the start."""
+        m, d, on = self.world.model, self.world.data, self._on
+        reach = self._speed * dt_s                    # the profile: toward the goal at that speed
+        self._target = np.where(on, self._target + np.clip(self._goal - self._target, -reach, reach), self._q)
+        kp = self._kp * self._gain * on
+        cap = self._tau * self._cap * on
+        m.actuator_gainprm[:, 0] = kp
+        m.actuator_biasprm[:, 1] = -kp
+        m.actuator_forcerange[:, 0], m.actuator_forcerange[:, 1] = -cap, cap
+        d.ctrl[:] = self._target
+        self.world._advance(0.0, dt_s)
+        self._stepped_sim_s += dt_s
+        self._snapshot()
+        held = (cap > 0.0) & (np.abs(self._force) >= 0.98 * cap)
+        self._saturated_s = np.where(held, self._saturated_s + dt_s, 0.0)
+        for k in np.flatnonzero(self._saturated_s >= OVERLOAD_S):
+            with self.emulator.lock:
+                s = self._servos[k]
+                s.hardware_error = s.hardware_error | 0x20     # overload: bit 5 in both protocols
+            self._saturated_s[k] = 0.0
+        return self._follow_walk(bool(on.any()))
+
+    def _snapshot(self) -> None:
+        """What the servos and toes read until the next step (arrays replaced whole)."""
+        w, d = self.world, self.world.data
+        self._q, self._qd = d.qpos[w._joint_qadr].copy(), d.qvel[self._dof].copy()
+        self._force, self._loads = d.actuator_force.copy(), d.sensordata[w._touch_adr].copy()
+
+    # ---------------------------------------------------------------- what a servo asks of its body
+    def table_changed(self, s) -> None:
+        """Servo s's table was written: its position controller as the table sets it now."""
+        k, t = self._index[id(s)], s.table
+        if s.ax:
+            gain = AX_FACTORY_SLOPE / max(t[AX.SLOPE_CW], t[AX.SLOPE_CCW], 1)
+            cap = s._get(AX.TORQUE_LIMIT, 2) / 1023.0
+            rpm = s._get(AX.SPEED, 2) * AX.SPEED_UNIT_RPM
+        else:
+            factory = s.spec.reset.get(XL.P_GAIN, 0) | s.spec.reset.get(XL.P_GAIN + 1, 0) << 8
+            gain = s._get(XL.P_GAIN, 2) / factory if factory else 1.0
+            cap = min(1.0, s._get(XL.PWM_LIMIT, 2) / X_FACTORY_PWM)
+            rpm = s._get(XL.PROFILE_VEL, 4) * XL.SPEED_UNIT_RPM
+        self._on[k] = s.torque_on
+        self._goal[k] = (s.goal_ticks - s.centre_ticks) / self._scale[k] - self._offset[k]
+        self._gain[k], self._cap[k] = gain, cap
+        self._speed[k] = rpm * 2 * math.pi / 60 if rpm > 0 else np.inf
+
+    def present(self, s) -> None:
+        """Servo s is read: its present position, speed and load from the world."""
+        k = self._index[id(s)]
+        scale = self._scale[k]
+        s._pos = min(1023 if s.ax else 4095, max(0, round(s.centre_ticks + scale * (self._q[k] + self._offset[k]))))
+        rpm = float(self._qd[k]) * (1.0 if scale > 0 else -1.0) * 60 / (2 * math.pi)
+        load = max(-1.0, min(1.0, float(self._force[k]) / self._tau[k])) * (1.0 if scale > 0 else -1.0)   # of stall
+        if s.ax:       # Present Speed / Load: 10-bit magnitude, bit 10 set turning clockwise
+            s._set(AX.PRESENT_SPEED, 2, min(1023, round(abs(rpm) / AX.SPEED_UNIT_RPM)) | (1024 if rpm < 0 else 0))
+            s._set(AX.PRESENT_LOAD, 2, min(1023, round(abs(load) * 1023)) | (1024 if load < 0 else 0))
+        else:          # Present Velocity (0.229 rpm), Present Load (0.1 %), signed
+            s._set(XL.PRESENT_VELOCITY, 4, round(rpm / XL.SPEED_UNIT_RPM))
+            s._set(XL.PRESENT_LOAD, 2, round(load * 1000))
+
+    def toe_up(self, k: int) -> float:
+        f = self._loads[k] * self._inv_full_load
+        return 1.0 - (f if f < 1.0 else 1.0) if f > 0.0 else 1.0
+
+    # ---------------------------------------------------------------- walks
+    def _follow_walk(self, torque_on: bool) -> bool:
+        if torque_on and not self._walking:
+            self._walking, self._track, self._walk_unix_s = True, [], time.time()
+        if self._walking:
+            t = time.time() - self._walk_unix_s
+            if not self._track or t - self._track[-1][0] >= TRACK_PERIOD_S:
+                self._track.append((t, *self.pose()))
+        if self._walking and not torque_on:
+            self._walking = False
+            self._write_track()
+            self.place()
+            return True
+        return False
+
+    def pose(self) -> tuple[float, float, float, float]:
+        """The body's true pose: centre x, y, z (m, the terrain frame; x along the start
+        heading) and its heading, tail to head (deg)."""
+        w = self.world
+        x, y = w.odometry_m()
+        xyz = w.data.xpos[w._modules]
+        z = float(xyz[:, 2].mean())
+        ahead = xyz[0] - xyz[-1]
+        return x, y, z, math.degrees(math.atan2(ahead[1], ahead[0]))
+
+    def _write_track(self) -> None:
+        lines = [f"# polypod emulate --physics: the true body pose of the walk that began at Unix time "
+                 f"{self._walk_unix_s:.3f} ({self.terrain_now})\n", "time_s,x_m,y_m,z_m,yaw_deg\n"]
+        lines += [f"{t:.3f},{x:.5f},{y:.5f},{z:.5f},{yaw:.2f}\n" for t, x, y, z, yaw in self._track]
+        tmp = self.tracking.with_name(f".{self.tracking.name}.{os.getpid()}.tmp")
+        tmp.write_text("".join(lines), encoding="utf-8")
+        os.replace(tmp, self.tracking)
+
+    def place(self) -> None:
+        """Put the robot back at the start, straight, on the next terrain of the cycle."""
+        self.placements += 1
+        seed = self.first_seed + self.placements % self.terrain_seeds
+        self.world.terrain = self._make_terrain(self.terrain_spec, seed)
+        self.terrain_now = f"terrain {self.terrain_spec}, seed {seed}"
+        self.world._place()
+        self._snapshot()
