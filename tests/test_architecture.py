@@ -47,6 +47,11 @@ ALLOW = [
      "`boards`, `hal.interfaces`"),
     ("polypod.backends", ("polypod.boards", "polypod.hal", "polypod.sim", "polypod.backends"),
      "`boards`, `hal`, `sim_hal`"),
+    # the physics virtual robot's world is the physics simulator's body and ground (the
+    # agreement it is tested for); its servos and chips stay the emulators' own
+    ("polypod.emulators.physics_robot", ("polypod.boards", "polypod.hal.loopback", "polypod.hal.interfaces",
+                                         "polypod.emulators", "polypod.sim"),
+     "`boards`, `hal.loopback`, `sim_hal` (the world: the physics simulator's body and ground)"),
     ("polypod.emulators", ("polypod.boards", "polypod.hal.loopback", "polypod.hal.interfaces", "polypod.emulators"),
      "`boards` (board files), `hal.loopback` (its manual clock)"),
     ("polypod.lab", ("polypod.boards", "polypod.hal", "polypod.sim", "polypod.firmware", "polypod.backends",

@@ -291,7 +291,12 @@ def test_a_tracking_file_that_is_not_a_track_is_one_line(tmp_path, content, says
     (["av-sweep", "--hardware", "--board", "centipede8", "--workers", "2"], "--workers: simulator options"),
     (["av-sweep", "--hardware", "--board", "centipede8", "--legs", "12"], "has 8 legs"),
     (["av-sweep", "--tracking", "t.csv"], "--tracking is an option of --hardware"),
-    (["av-sweep", "--board", "centipede8"], "--board is an option of --hardware"),
+    (["av-sweep", "--prompts", "auto"], "--prompts auto is an option of --hardware"),
+    (["av-sweep", "--hardware", "--board", "centipede8", "--prompts", "auto"], "--prompts auto needs --tracking"),
+    (["av-sweep", "--board", "centipede8", "--legs", "12"], "has 8 legs; drop --legs with --board"),
+    (["av-sweep", "--only", "a_v=20"], "--only a_v=20: give FIELD=VALUE[,VALUE...] with FIELD one of legs"),
+    (["av-sweep", "--sim", "kinematic", "--only", "a_v_deg=25"], "--only: no condition of av-sweep matches; its "
+                                                                "values: a_v_deg 0, 10, 20, 30, 40, 50"),
     (["kp-sweep", "--targets", "t.toml"], "av-sweep measures, not kp-sweep"),
 ])
 def test_options_of_the_robot_that_cannot_work_are_one_line(capsys, argv, says):

@@ -255,7 +255,8 @@ def test_ctrl_c_at_any_moment_of_start_up_prints_no_traceback(cli_env, argv):
         time.sleep(delay_s)
         proc.send_signal(signal.SIGINT)
         _, err = proc.communicate(timeout=60)
-        frames = re.findall(r'File "([^"]+)"', err)
+        # line 0: Python was still reading the module, before its first statement could run
+        frames = [f for f, line in re.findall(r'File "([^"]+)", line (\d+)', err) if line != "0"]
         python_own = "Traceback" in err or "Could not import runpy module" in err
         if python_own and not any(Path(f).is_relative_to(ours) for f in frames):
             continue         # Python's own start-up (site, runpy) on a loaded machine: no polypod code ran yet

@@ -66,9 +66,10 @@ def _base_root() -> Path:
 
 
 def _wheels(into: Path) -> None:
-    """The checkout and what it and the live page need, as wheels for the container's pip."""
+    """The checkout and what it, the live page and the physics virtual robot need, as wheels for the
+    container's pip."""
     into.mkdir(parents=True)
-    done = subprocess.run([sys.executable, "-m", "pip", "wheel", "-q", "-w", str(into), f"{CHECKOUT}[live]"],
+    done = subprocess.run([sys.executable, "-m", "pip", "wheel", "-q", "-w", str(into), f"{CHECKOUT}[live,physics]"],
                           capture_output=True, text=True, timeout=900)
     assert done.returncode == 0, done.stderr[-3000:]
 
@@ -200,7 +201,7 @@ def robot(tmp_path_factory):
         raise
     try:
         ct.sh("python3 -m venv /opt/polypod && /opt/polypod/bin/pip install -q --no-index --find-links /opt/wheels "
-              "'polypod[live]'", timeout=600)
+              "'polypod[live,physics]'", timeout=600)
         ct.run("mkdir", "-p", os.path.dirname(EXEC_LINK))
         ct.run("ln", "-s", "/opt/polypod/bin/polypod", EXEC_LINK)
         ct.run("/opt/polypod/bin/polypod", "board", "copy", "centipede12", "/root/" + BOARD_NAME)
@@ -344,6 +345,31 @@ def test_the_exposure_is_no_worse_than_before(robot):
     exposure = float(m.group(1))
     print(f"systemd-analyze security polypod.service: exposure {exposure} (first version {EXPOSURE_BEFORE})")
     assert exposure <= EXPOSURE_BEFORE, out
+
+
+def test_the_service_walks_the_virtual_robot_in_physics(robot):
+    robot.run("systemctl", "stop", "polypod.service", "polypod-virtual.service", timeout=60)
+    done = robot.run(EXEC_LINK, "service", "install", "--board", "/root/" + BOARD_NAME, "--virtual", "--physics",
+                     "--terrain", "flat", "--exec", EXEC_LINK)
+    assert done.returncode == 0
+    assert "--physics --terrain flat" in robot.run("cat", "/etc/polypod/virtual.env").stdout
+    start = robot.cursor()
+    robot.start("polypod.service")                                  # Wants= starts the virtual robot first
+    robot.wait_journal("polypod-virtual.service", r"in physics on flat", since=start)
+    virtual_pid = robot.show("polypod-virtual.service", "MainPID")["MainPID"]
+    policy = robot.run("/opt/polypod/bin/python", "-c",
+                       f"import os; print(os.sched_getscheduler({virtual_pid}), os.sched_getparam({virtual_pid}))")
+    assert policy.stdout.split()[0] == str(os.SCHED_FIFO) and "sched_priority=40" in policy.stdout, policy.stdout
+    robot.wait_journal("polypod.service", r"cycle 2: gamma", since=start, timeout_s=120)
+    robot.run("systemctl", "stop", "polypod.service", timeout=60)   # the walk ends: its track is written
+    t_end = time.monotonic() + 10
+    while robot.run("test", "-s", "/run/polypod-virtual/tracking.csv", check=False).returncode and \
+            time.monotonic() < t_end:
+        time.sleep(0.2)
+    rows = robot.run("cat", "/run/polypod-virtual/tracking.csv").stdout.splitlines()[2:]
+    x = [float(r.split(",")[1]) for r in rows]
+    assert x[-1] - x[0] > 0.3, rows[-3:]             # two gait cycles on flat ground: over a third of a metre
+    assert "cannot keep up" not in robot.journal("polypod-virtual.service", since=start)
 
 
 def test_uninstall_keeps_the_board_unless_purged(robot):

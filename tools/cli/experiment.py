@@ -42,7 +42,15 @@ def register(sub) -> None:
                    help="walk the trials on the robot of --board (" + ", ".join(ON_THE_ROBOT) + "), the operator "
                         "placing it before each and giving its displacement; give --results to keep and resume")
     p.add_argument("--board", default=None, metavar="PATH",
-                   help="with --hardware: the robot's board file (as for `polypod run --hardware`)")
+                   help="the robot's board file (as for `polypod run --hardware`): with --hardware the robot it "
+                        "describes; on a simulator that board walks instead of centipede8 / centipede12")
+    p.add_argument("--only", action="append", default=[], metavar="FIELD=VALUE[,VALUE]",
+                   help="walk only the conditions whose FIELD (a column of the table: terrain, a_v_deg, ...) has "
+                        "one of these values, e.g. --only terrain=rugose:0.17 --only a_v_deg=20,30")
+    p.add_argument("--prompts", choices=("ask", "auto"), default="ask",
+                   help="with --hardware: ask the operator (default), or auto: answer every prompt with Enter and "
+                        "read each displacement from --tracking (a virtual robot, `polypod emulate --physics`, "
+                        "places itself and writes the track)")
     p.add_argument("--tracking", default=None, metavar="CSV",
                    help="with --hardware: read each trial's displacement from this CSV (header time_s,x_m; one "
                         "row per sample of the trial just walked, written after each trial) instead of typing it")
@@ -62,11 +70,14 @@ def _default_sim() -> str:
 def _check_hardware(args) -> None:
     """The options of a run on the robot, before anything is read or moved."""
     if not args.hardware:
-        for option, value in (("--board", args.board), ("--tracking", args.tracking)):
+        for option, value in (("--tracking", args.tracking), ("--prompts auto", args.prompts == "auto")):
             if value:
-                raise ValueError(f"{option} is an option of --hardware (the simulators walk centipede8 and "
-                                 "centipede12, chosen by --legs); add --hardware or drop it")
+                raise ValueError(f"{option} is an option of --hardware (a simulator measures its own "
+                                 "displacement); add --hardware or drop it")
         return
+    if args.prompts == "auto" and not args.tracking:
+        raise ValueError("--prompts auto needs --tracking CSV: with nobody to type it, each displacement is read "
+                         "from the tracking file (`polypod emulate --physics` writes one)")
     if args.name in lab.SIMULATOR_ONLY:
         raise ValueError(f"experiment {args.name} runs on a simulator only: {lab.SIMULATOR_ONLY[args.name]}; "
                          "on the robot: " + ", ".join(ON_THE_ROBOT))
@@ -95,16 +106,20 @@ def experiment(args) -> int:
                       **(board_files(args.board) if args.board else {})})
     setup = lab.Setup(args.name, sim=sim, trials=trials, cycles=args.cycles, seed=args.seed,
                       terrain_file=args.terrain_file, workers=args.workers, scheduler=args.scheduler,
-                      results=args.results, progress=not args.quiet)
+                      results=args.results, progress=not args.quiet, only=lab.parse_only(args.only))
     if args.hardware:
         board = _on_the_robot(args, setup)
     else:
         board = None
         legs = args.legs or ",".join(str(n) for n in paper_legs)
         setup.robot_overrides, setup.robot_params = lab.load_robot(args.robot, sim) if args.robot else ((), ())
-        if any(x not in ("8", "12") for x in legs.split(",")):
+        if args.board:
+            setup.legs, setup.boards = _board_legs(args), {}
+            setup.boards[setup.legs[0]] = args.board
+        elif any(x not in ("8", "12") for x in legs.split(",")):
             raise ValueError("--legs takes 8, 12 or 8,12")
-        setup.legs = tuple(int(x) for x in legs.split(","))
+        else:
+            setup.legs = tuple(int(x) for x in legs.split(","))
     if args.targets and len(setup.legs) != 1:
         raise ValueError("--targets: identify fits one robot; give --legs 8 or --legs 12")
     rows = lab.run(setup)
@@ -144,13 +159,20 @@ def _on_the_robot(args, setup):
     from polypod.lab.trials import OnTheRobot
     board = boards.load_board(args.board)
     check_rate(board)
-    legs = len(board.legs)
-    if args.legs and args.legs != str(legs):
-        raise ValueError(f"--legs {args.legs}: the robot of {args.board} has {legs} legs; drop --legs with --hardware")
-    setup.legs, setup.boards = (legs,), {legs: args.board}
+    setup.legs = _board_legs(args, board)
+    setup.boards = {setup.legs[0]: args.board}
     log = setup_logging("warning" if args.quiet else "info", cycles_to_stderr=True)
-    setup.executor = OnTheRobot(log, setup.trials, setup.seed, args.tracking)
+    setup.executor = OnTheRobot(log, setup.trials, setup.seed, args.tracking, auto=args.prompts == "auto")
     return board
+
+
+def _board_legs(args, board=None) -> tuple[int]:
+    """(legs,) of the --board robot; a --legs that says otherwise is refused."""
+    from polypod import boards
+    legs = len((board or boards.load_board(args.board)).legs)
+    if args.legs and args.legs != str(legs):
+        raise ValueError(f"--legs {args.legs}: the robot of {args.board} has {legs} legs; drop --legs with --board")
+    return (legs,)
 
 
 def _jsonable(r: dict) -> dict:

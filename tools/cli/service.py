@@ -69,6 +69,11 @@ def register(sub) -> None:
     i.add_argument("--virtual", action="store_true",
                    help="also install the virtual robot (polypod emulate of BOARD) as polypod-virtual.service and "
                         "point polypod.service at it: the whole service path before the robot is wired")
+    i.add_argument("--physics", nargs="*", default=None, metavar="FIELD=VALUE",
+                   help="with --virtual: the virtual robot walks in physics (polypod emulate --physics; the "
+                        "'physics' extra), FIELD=VALUE items as emulate takes them")
+    i.add_argument("--terrain", default=None, metavar="SPEC",
+                   help="with --virtual --physics: the virtual robot's ground (default flat)")
     i.set_defaults(func=install_cmd)
     u = ssub.add_parser("uninstall", help="remove what install wrote (keeps /etc/polypod unless --purge)",
                         description="Stop and disable the service, remove its unit, drop-ins, udev rule and "
@@ -182,7 +187,14 @@ def install_cmd(args) -> int:
                                    "and give --exec /opt/polypod/bin/polypod")
     if real and not os.access(exec_path, os.X_OK):
         raise InstallError(f"{exec_path}: not an executable; give --exec PATH to the polypod command")
-    for line in install(board_src, root, exec_path, real=real, force=args.force, virtual=args.virtual):
+    if (args.physics is not None or args.terrain) and not args.virtual:
+        raise InstallError("--physics and --terrain are options of the virtual robot: add --virtual")
+    if args.terrain and args.physics is None:
+        raise InstallError("--terrain is the physics virtual robot's ground: add --physics")
+    physics = None if args.physics is None else \
+        " ".join(["--physics", *args.physics] + (["--terrain", args.terrain] if args.terrain else []))
+    for line in install(board_src, root, exec_path, real=real, force=args.force, virtual=args.virtual,
+                        virtual_args=physics or ""):
         print(line)
     return 0
 
@@ -206,7 +218,7 @@ def this_polypod() -> str | None:
 
 
 def install(board_src: Path, root: Path, exec_path: str, real: bool = False, force: bool = False,
-            virtual: bool = False) -> list[str]:
+            virtual: bool = False, virtual_args: str = "") -> list[str]:
     """Write every file under `root`; with `real`, also create the user and reload. Returns report lines."""
     from polypod.boards import calibration_path_for
     report: list[str] = []
@@ -238,7 +250,8 @@ def install(board_src: Path, root: Path, exec_path: str, real: bool = False, for
         virtual_board = f"{VIRTUAL_DIR}/{board_src.name}"
         _write(root, f"{ETC_POLYPOD}/{VIRTUAL_ENV}",
                "# written by polypod service install --virtual: the virtual robot's board and its copy\n"
-               f"POLYPOD_VIRTUAL_BOARD={board_word}\nPOLYPOD_BOARD={env_value('board file', virtual_board)}\n", report)
+               f"POLYPOD_VIRTUAL_BOARD={board_word}\nPOLYPOD_BOARD={env_value('board file', virtual_board)}\n"
+               f"POLYPOD_VIRTUAL_ARGS={env_value('virtual robot options', virtual_args)}\n", report)
         _write(root, f"{UNITS_DIR}/{VIRTUAL_UNIT}",
                set_exec((DEPLOY / VIRTUAL_UNIT).read_text(encoding="utf-8"), exec_path), report)
         _write(root, f"{UNITS_DIR}/{VIRTUAL_DROPIN}", (DEPLOY / "polypod-virtual.conf").read_text(encoding="utf-8"),

@@ -144,6 +144,7 @@ class AX:
     PROTOCOL_1 = True
     TORQUE_ENABLE, GOAL, SPEED, TORQUE_LIMIT, PRESENT, VOLTAGE, TEMPERATURE = 24, 30, 32, 34, 36, 42, 43
     REGISTERED, MOVING, SIZE = 44, 46, 50
+    MAX_TORQUE = 14             # EEPROM: the Torque Limit a power-up starts from
     SLOPE_CW, SLOPE_CCW, PRESENT_SPEED, PRESENT_LOAD = 28, 29, 38, 40
     SPEED_UNIT_RPM = 0.111      # Moving Speed and Present Speed
     READ_ONLY = set(range(0, 3)) | set(range(36, 47))

@@ -45,8 +45,12 @@ from polypod.emulators.dynamixel_emulator import AX, XL
 from polypod.emulators.robot import VirtualRobot
 
 STEP_PERIOD_S = 0.002       # the world is stepped to the wall clock this often (a servo's own loop is ~1 kHz)
-OVERLOAD_S = 1.0            # ASSUMPTION: a servo held at its torque cap this long reports overload (e-manual:
+OVERLOAD_S = 2.0            # ASSUMPTION: a servo stalled at its torque cap this long reports overload (e-manual:
                             # "persistent load exceeding its maximum output"; the time is not given)
+STALLED_FRAC = 0.1          # ASSUMPTION: "stalled" = turning slower than this fraction of its no-load speed
+BACKDRIVE_FRAC = 0.1        # ASSUMPTION: with torque off, the gear train (~250:1) holds a joint up to this
+                            # fraction of its stall torque (AX-12A ~0.15 N m by hand); with torque on, the
+                            # servo's own controller, as in the physics simulator, and no such friction
 MAX_LAG_S = 0.25            # the world this far behind the wall clock: the machine cannot keep up, stop
 TRACK_PERIOD_S = 0.01       # motion-capture samples at 100 Hz
 AX_FACTORY_SLOPE = 32       # AX compliance slope, factory value (e-manual)
@@ -86,6 +90,7 @@ class PhysicsRobot(VirtualRobot):
         n = len(board.joints)
         self._kp = m.actuator_gainprm[:, 0].copy()       # the model's servo at its factory gain
         self._tau = m.actuator_forcerange[:, 1].copy()   # and its stall torque
+        self._w0 = np.array([self.world.params.servo(j.model)[1] for j in board.joints])   # no-load speed
         # each servo's controller as its table sets it (table_changed), model angles
         self._on, self._goal, self._gain = np.zeros(n, bool), np.zeros(n), np.zeros(n)
         self._cap, self._speed = np.zeros(n), np.full(n, np.inf)
@@ -105,7 +110,7 @@ class PhysicsRobot(VirtualRobot):
             s._advance()
         self._walking = False
         self._track: list[tuple[float, float, float, float, float]] = []
-        self._walk_unix_s = 0.0
+        self._walk_unix_s = self._walk_sim_s = 0.0
         self._stop = threading.Event()
         self._thread = None
         self.failure: str | None = None      # why the world stopped (it could not keep up)
@@ -184,11 +189,12 @@ class PhysicsRobot(VirtualRobot):
         m.actuator_gainprm[:, 0] = kp
         m.actuator_biasprm[:, 1] = -kp
         m.actuator_forcerange[:, 0], m.actuator_forcerange[:, 1] = -cap, cap
+        m.dof_frictionloss[self._dof] = np.where(on, 0.0, BACKDRIVE_FRAC * self._tau)
         d.ctrl[:] = self._target
         self.world._advance(0.0, dt_s)
         self._stepped_sim_s += dt_s
         self._snapshot()
-        held = (cap > 0.0) & (np.abs(self._force) >= 0.98 * cap)
+        held = (cap > 0.0) & (np.abs(self._force) >= 0.98 * cap) & (np.abs(self._qd) < STALLED_FRAC * self._w0)
         self._saturated_s = np.where(held, self._saturated_s + dt_s, 0.0)
         for k in np.flatnonzero(self._saturated_s >= OVERLOAD_S):
             with self.emulator.lock:
@@ -243,8 +249,9 @@ class PhysicsRobot(VirtualRobot):
     def _follow_walk(self, torque_on: bool) -> bool:
         if torque_on and not self._walking:
             self._walking, self._track, self._walk_unix_s = True, [], time.time()
+            self._walk_sim_s = self._stepped_sim_s
         if self._walking:
-            t = time.time() - self._walk_unix_s
+            t = self._stepped_sim_s - self._walk_sim_s        # the world's time: the wall clock's, stepped
             if not self._track or t - self._track[-1][0] >= TRACK_PERIOD_S:
                 self._track.append((t, *self.pose()))
         if self._walking and not torque_on:
@@ -273,10 +280,24 @@ class PhysicsRobot(VirtualRobot):
         os.replace(tmp, self.tracking)
 
     def place(self) -> None:
-        """Put the robot back at the start, straight, on the next terrain of the cycle."""
+        """What the hands do between walks: the robot back at the start, straight (held
+        so while it settles), on the next terrain of the cycle; a servo that shut down on
+        a hardware error power-cycled."""
         self.placements += 1
         seed = self.first_seed + self.placements % self.terrain_seeds
         self.world.terrain = self._make_terrain(self.terrain_spec, seed)
         self.terrain_now = f"terrain {self.terrain_spec}, seed {seed}"
+        m = self.world.model
+        m.actuator_gainprm[:, 0], m.actuator_biasprm[:, 1] = self._kp, -self._kp
+        m.actuator_forcerange[:, 0], m.actuator_forcerange[:, 1] = -self._tau, self._tau
         self.world._place()
         self._snapshot()
+        with self.emulator.lock:
+            for s in self._servos:
+                if s.hardware_error:
+                    s.hardware_error = 0
+                    if s.ax:
+                        s._set(AX.TORQUE_LIMIT, 2, s._get(AX.MAX_TORQUE, 2))
+                    else:
+                        s.reboot()
+                s._advance()

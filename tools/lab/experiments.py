@@ -51,6 +51,7 @@ class Setup:
     results: str | None = None
     progress: bool = True
     executor: object | None = None    # another executor (the robot's operator: trials.OnTheRobot)
+    only: dict = field(default_factory=dict)              # field -> values: walk only the conditions matching
     measured: list = field(default_factory=list)          # every condition measured, with its outcomes
 
 
@@ -84,7 +85,46 @@ def cond(setup, legs, terrain, controller, cycles, baseline=None, label=None, ov
     return Condition(fields, trial, baseline, lab)
 
 
+ONLY_KEYS = ("legs", "terrain", "controller", "condition") + SWEPT_KEYS
+
+
+def parse_only(items) -> dict[str, tuple[str, ...]]:
+    """`--only FIELD=VALUE[,VALUE...]` items: {field: values}, each field one a row shows."""
+    out = {}
+    for item in items:
+        key, _, values = item.partition("=")
+        if key not in ONLY_KEYS or not values.strip():
+            raise ValueError(f"--only {item}: give FIELD=VALUE[,VALUE...] with FIELD one of {', '.join(ONLY_KEYS)} "
+                             "(the table's columns), e.g. --only a_v_deg=20,30 --only terrain=rugose:0.17")
+        out[key] = tuple(v.strip() for v in values.split(","))
+    return out
+
+
+def _same(value, wanted: str) -> bool:
+    try:
+        return float(value) == float(wanted)
+    except (TypeError, ValueError):
+        return str(value) == wanted
+
+
+def _only(conds: list[Condition], setup) -> list[Condition]:
+    """The conditions `setup.only` keeps (all when it names nothing these have); a
+    kept condition whose baseline is left out is shown without the comparison."""
+    kept = [c for c in conds if all(k not in c.fields or any(_same(c.fields[k], v) for v in values)
+                                    for k, values in setup.only.items())]
+    if conds and not kept:
+        seen = {k: sorted({str(c.fields[k]) for c in conds if k in c.fields}) for k in setup.only}
+        raise ValueError("--only: no condition of " + setup.name + " matches; its values: " +
+                         "; ".join(f"{k} {', '.join(v)}" for k, v in seen.items() if v))
+    labels = {c.label for c in kept}
+    for c in kept:
+        if c.baseline not in labels:
+            c.baseline = None
+    return kept
+
+
 def measure(conds: list[Condition], setup, stage: str | None = None) -> list[dict]:
+    conds = _only(conds, setup) if setup.only else conds
     trials = [Trial(seed=setup.seed + j, **c.trial) for c in conds for j in range(setup.trials)]
     outcomes = runner.run_trials(trials, workers=setup.workers, scheduler=setup.scheduler, results=setup.results,
                                  stage=stage or setup.name, progress=setup.progress, executor=setup.executor)

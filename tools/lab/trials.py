@@ -255,16 +255,27 @@ class OnTheRobot:
     replaces the old), q stops (what was walked is kept). After each walk the
     displacement is typed, in metres or body lengths, or read from `tracking`. A walk
     that faults is not recorded and asked for again. Ctrl-C at any moment is a
-    KeyboardInterrupt (the robot stopped safely first when it was walking)."""
+    KeyboardInterrupt (the robot stopped safely first when it was walking).
 
-    def __init__(self, log, trials_per_condition: int, first_seed: int, tracking: str | None = None):
+    `auto`: nobody at the keyboard (a virtual robot that places itself and a tracking
+    file written by its motion capture): every prompt is answered with Enter, the
+    displacement waits up to AUTO_TRACKING_WAIT_S for a tracking file written after the
+    walk, and a trial that faults AUTO_ATTEMPTS times is skipped (left to do)."""
+
+    AUTO_TRACKING_WAIT_S = 10.0
+    AUTO_ATTEMPTS = 2
+
+    def __init__(self, log, trials_per_condition: int, first_seed: int, tracking: str | None = None,
+                 auto: bool = False):
         self.log, self.per_condition, self.first_seed, self.tracking = log, trials_per_condition, first_seed, tracking
+        self.auto = auto
         self.stopped = False              # q: nothing more is walked, in any later stage either
         self.walked = 0
 
     def run(self, items):
         items = list(items)
         k, last, terrain = 0, None, None
+        faults: dict[int, int] = {}
         try:
             while not self.stopped and (k < len(items) or last is not None):
                 if k < len(items) and items[k][1].terrain != terrain:
@@ -282,6 +293,11 @@ class OnTheRobot:
                     yield items[j][0], outcome
                     self.walked += 1
                     last, k = j, k + (answer != "r")
+                elif self.auto:
+                    faults[j] = faults.get(j, 0) + 1
+                    if faults[j] >= self.AUTO_ATTEMPTS:
+                        _say(f"  trial {j + 1} stopped {faults[j]} times: skipped (it stays to do)")
+                        k += 1
         except Stop:
             self.stopped = True
 
@@ -301,6 +317,9 @@ class OnTheRobot:
         else:
             question, allowed = f"  all {len(items)} trials here walked; Enter goes on ({redo}q stop): ", "q"
         allowed += "r" if last is not None else ""
+        if self.auto:
+            _say(question + "(auto: Enter)")
+            return ""
         while True:
             answer = _ask(question, "  stdin ended: stopping").lower()
             if answer == "q":
@@ -332,6 +351,8 @@ class OnTheRobot:
         units = "metres (0.12) or body lengths (0.5bl)"
         question = (f"  displacement: Enter reads it from {self.tracking}, or type it in {units}: " if self.tracking
                     else f"  displacement from the start, forward, in {units}: ")
+        if self.auto:
+            return self._tracked(started_unix_s)
         while True:
             answer = _ask(question, "  stdin ended: stopping; this trial is not recorded")
             try:
@@ -341,6 +362,21 @@ class OnTheRobot:
                     return typed_displacement(answer, board.body_length_m)
             except ValueError as e:
                 _say(f"  {e}")
+
+
+    def _tracked(self, started_unix_s: float) -> tuple[float, str]:
+        """The tracking file's displacement once it is written for this trial (auto prompts)."""
+        give_up = time.monotonic() + self.AUTO_TRACKING_WAIT_S
+        while True:
+            try:
+                return track_displacement(self.tracking, started_unix_s)
+            except ValueError as e:
+                if time.monotonic() > give_up:
+                    _say(f"  {e}")
+                    _say(f"  no track of this trial within {self.AUTO_TRACKING_WAIT_S:g} s: stopping; this trial "
+                         "is not recorded")
+                    raise Stop from None
+            time.sleep(0.1)
 
 
 def _cycles(n: float) -> str:
