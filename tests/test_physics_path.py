@@ -22,18 +22,21 @@ pytestmark = pytest.mark.slow
 TERRAIN, SEED, TRIALS, CYCLES = "rugose:0.17", 1, 2, 2
 SWEEP = ["experiment", "av-sweep", "--only", f"terrain={TERRAIN}", "--only", "a_v_deg=20,30",
          "--trials", str(TRIALS), "--cycles", str(CYCLES), "--seed", str(SEED), "--json"]
-# Agreement: the hardware path's mean within this many of the larger of the two
-# spreads (trial to trial standard deviation) of the simulator's, or FLOOR_* if larger
-SPREADS = 2.0
+# Agreement: the hardware path's mean within this many of the larger of the two sides'
+# spreads (trial to trial standard deviation), or FLOOR_* if larger. The terrain makes
+# trials chaotic (two runs of the same hardware sweep differed by 0.08 BLC), and the
+# robot's displacement (the track, start to end) includes its start and stop ramps where
+# the simulator's is the cycles' own: the joints' test below is the sharp one.
+SPREADS = 3.0
 FLOOR_BLC, FLOOR_GAMMA = 0.05, 0.05
 
 
 @pytest.fixture(scope="module")
-def virtual(tmp_path_factory, cli_env):
+def virtual(tmp_path_factory):
     """`polypod emulate --physics` on the sweep's terrains (the placement after each walk
     steps through seeds SEED, SEED + 1 as the sweep's trials do), horns off centre and
     calibrated."""
-    d = tmp_path_factory.mktemp("physics-robot")
+    d, cli_env = tmp_path_factory.mktemp("physics-robot"), dict(os.environ)
     proc = subprocess.Popen([sys.executable, "-m", "polypod", "emulate", "--physics", "--terrain", TERRAIN,
                              "--seed", str(SEED), "--terrain-seeds", str(TRIALS), "--horn-offsets-deg", "10",
                              "--dir", str(d)], env=cli_env, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
@@ -94,9 +97,106 @@ def test_the_hardware_path_walks_as_the_simulator_on_the_same_terrains(virtual, 
         assert agrees(sim, hw), (hw, sim)
 
 
+# ---------------------------------------------------------------- the joints, at the ground truth
+# On flat ground, each joint's true angle in the physics robot (its emulator's joints file)
+# against the same joint in the physics simulator walking the same board (no hardware
+# path at all): both start their clocks at torque on, so the two are aligned in time.
+JOINT_RMS_DEG = 4.0           # the hardware path's own (servo timing, 50 Hz bus) stays well below
+JOINT_CYCLES = 1
+
+
+@pytest.fixture(scope="module")
+def flat(tmp_path_factory):
+    d, env = tmp_path_factory.mktemp("physics-flat"), dict(os.environ)
+    proc = subprocess.Popen([sys.executable, "-m", "polypod", "emulate", "--physics", "--terrain", "flat",
+                             "--horn-offsets-deg", "10", "--seed", "4", "--dir", str(d)], env=env,
+                            stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    for line in proc.stdout:
+        if line.startswith("Ctrl-C"):
+            break
+    assert proc.poll() is None, proc.stderr.read()
+    yield d, env
+    proc.send_signal(signal.SIGINT)
+    proc.communicate(timeout=30)
+
+
+def read_joints(path):
+    import csv
+    with open(path) as f:
+        rows = list(csv.DictReader(line for line in f if not line.startswith("#")))
+    return {k[:-4]: [float(r[k]) for r in rows] for k in rows[0] if k.endswith("_deg")}, \
+        [float(r["time_s"]) for r in rows]
+
+
+def simulated_joints(board_path, cycles=JOINT_CYCLES, controller="open:30"):
+    """Each joint's true angle (degrees) at every tick of the physics simulator walking the board."""
+    import numpy as np
+    from polypod import boards
+    from polypod.backends import build_hal
+    from polypod.firmware.controllers import make_controller
+    from polypod.firmware.runtime import Firmware
+    import logging
+    board = boards.load_board(str(board_path))
+    hal = build_hal(board, "physics", terrain="flat", seed=4)
+    samples = []
+    advance = hal._advance
+
+    def sampled(t_from, t_to):
+        advance(t_from, t_to)
+        samples.append((t_to, np.degrees(hal.data.qpos[hal._joint_qadr])))
+    hal._advance = sampled
+    hal.clock._advance = sampled
+    log = logging.getLogger("test.sim")
+    log.setLevel(logging.ERROR)
+    res = Firmware(board, hal, make_controller(board, controller), log=log).run(cycles)
+    assert res.exit_code == 0, res.stop_reason
+    t = [s[0] for s in samples]
+    return {j.name: [s[1][k] for s in samples] for k, j in enumerate(board.joints)}, t
+
+
+_SIMULATED = {}
+
+
+def _simulated(board_path):
+    """The simulator's walk, once for every comparison with it."""
+    if board_path not in _SIMULATED:
+        _SIMULATED[board_path] = simulated_joints(board_path)
+    return _SIMULATED[board_path]
+
+
+def joint_misses(d, env, code="", board=None) -> tuple[dict, str]:
+    """RMS (deg) of each joint's true angle walking `run --hardware` against the simulator's."""
+    import numpy as np
+    track = d / "tracking.joints.csv"
+    before = track.stat().st_mtime if track.exists() else 0.0
+    done = polypod(["run", "--hardware", "--board", board or str(d / "centipede12.toml"), "--cycles",
+                    str(JOINT_CYCLES), "--controller", "open:30"], env, code)
+    t_end = time.monotonic() + 10
+    while (not track.exists() or track.stat().st_mtime == before) and time.monotonic() < t_end:
+        time.sleep(0.1)
+    if done.returncode != 0:
+        return {}, done.stdout + done.stderr
+    hw, t_hw = read_joints(track)
+    sim, t_sim = _simulated(str(d / "centipede12.toml"))
+    span = min(t_hw[-1], t_sim[-1])
+    grid = np.arange(0.5, span - 0.5, 0.02)
+    return {name: float(np.sqrt(np.mean((np.interp(grid, t_hw, hw[name]) - np.interp(grid, t_sim, sim[name])) ** 2)))
+            for name in hw}, done.stderr
+
+
+def test_the_gait_reaches_every_joint_as_in_the_simulator(flat):
+    d, env = flat
+    misses, err = joint_misses(d, env)
+    assert misses, err[-2000:]
+    worst = max(misses, key=misses.get)
+    print(f"joints, hardware path vs simulator, RMS: worst {worst} {misses[worst]:.2f} deg, median "
+          f"{sorted(misses.values())[len(misses) // 2]:.2f} deg")
+    assert misses[worst] < JOINT_RMS_DEG, misses
+
+
 PLANTED = {
-    # the board's direction of one body joint the wrong way round (a board file slip)
-    "orientation flipped": dict(board_edit=("name = \"body_yaw_3\"", "orientation = 1", "orientation = -1")),
+    # the board's direction of one joint the wrong way round (a board file slip)
+    "orientation flipped": dict(board_edit=("[joints.leg_lift_3]", "orientation = 1", "orientation = -1")),
     # the calibrated horn offsets dropped on the way to the drivers
     "calibration offset ignored": dict(code=(
         "import dataclasses\nimport polypod.backends as b\n_build = b.build_hal\n"
@@ -114,23 +214,23 @@ PLANTED = {
 
 
 @pytest.mark.parametrize("mistake", list(PLANTED))
-def test_a_mistake_planted_in_the_hardware_path_is_seen(virtual, simulated, mistake, tmp_path):
-    d, env = virtual
+def test_a_mistake_planted_in_the_hardware_path_is_seen(flat, mistake, tmp_path):
+    d, env = flat
     plant = PLANTED[mistake]
     board = None
     if "board_edit" in plant:
-        joint, old, new = plant["board_edit"]
+        section, old, new = plant["board_edit"]
         text = (d / "centipede12.toml").read_text()
-        at = text.index(joint)
-        end = text.index(old, at)
+        end = text.index(old, text.index(section))
         board = tmp_path / "centipede12.toml"
         board.write_text(text[:end] + new + text[end + len(old):])
         (tmp_path / "centipede12.calibration.toml").write_text((d / "centipede12.calibration.toml").read_text())
         board = str(board)
-    rows, err = hardware_sweep(d, env, "--only", "a_v_deg=30", code=plant.get("code", ""), board=board)
-    (hw,) = rows
-    sim = simulated[30]
-    stopped = hw["trials"] == 0 and "safe stop" in err and "torque off" in err
-    print(f"{mistake}: {hw['trials']} trials, speed {hw['speed_blc_mean']}, gamma {hw['gamma_mean']} "
-          f"(simulator {sim['speed_blc_mean']:.3f}, {sim['gamma_mean']:.3f})")
-    assert stopped or (hw["trials"] and not agrees(sim, {**hw, "speed_blc_std": 0.0, "gamma_std": 0.0})), err[-2000:]
+    misses, err = joint_misses(d, env, plant.get("code", ""), board)
+    if not misses:                       # it did not walk: it must have stopped safely, saying why
+        assert "safe stop" in err and "torque off" in err and "Traceback" not in err, err[-2000:]
+        print(f"{mistake}: stopped safely: {[l for l in err.splitlines() if 'safe stop' in l][0]}")
+        return
+    worst = max(misses, key=misses.get)
+    print(f"{mistake}: worst joint {worst}, {misses[worst]:.1f} deg RMS from the simulator's")
+    assert misses[worst] > JOINT_RMS_DEG, misses

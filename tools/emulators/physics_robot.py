@@ -110,6 +110,7 @@ class PhysicsRobot(VirtualRobot):
             s._advance()
         self._walking = False
         self._track: list[tuple[float, float, float, float, float]] = []
+        self._joint_track: list[np.ndarray] = []     # each sample's true joint angles (model, rad)
         self._walk_unix_s = self._walk_sim_s = 0.0
         self._stop = threading.Event()
         self._thread = None
@@ -248,12 +249,13 @@ class PhysicsRobot(VirtualRobot):
     # ---------------------------------------------------------------- walks
     def _follow_walk(self, torque_on: bool) -> bool:
         if torque_on and not self._walking:
-            self._walking, self._track, self._walk_unix_s = True, [], time.time()
+            self._walking, self._track, self._joint_track, self._walk_unix_s = True, [], [], time.time()
             self._walk_sim_s = self._stepped_sim_s
         if self._walking:
             t = self._stepped_sim_s - self._walk_sim_s        # the world's time: the wall clock's, stepped
             if not self._track or t - self._track[-1][0] >= TRACK_PERIOD_S:
                 self._track.append((t, *self.pose()))
+                self._joint_track.append(self._q.copy())
         if self._walking and not torque_on:
             self._walking = False
             self._write_track()
@@ -271,13 +273,24 @@ class PhysicsRobot(VirtualRobot):
         ahead = xyz[0] - xyz[-1]
         return x, y, z, math.degrees(math.atan2(ahead[1], ahead[0]))
 
+    @property
+    def joints_file(self) -> Path:
+        """Beside the tracking file: each walk's true joint angles (what no robot can tell)."""
+        return self.tracking.with_name(self.tracking.stem + ".joints.csv")
+
     def _write_track(self) -> None:
-        lines = [f"# polypod emulate --physics: the true body pose of the walk that began at Unix time "
-                 f"{self._walk_unix_s:.3f} ({self.terrain_now})\n", "time_s,x_m,y_m,z_m,yaw_deg\n"]
+        began = f"the walk that began at Unix time {self._walk_unix_s:.3f} ({self.terrain_now})"
+        lines = [f"# polypod emulate --physics: the true body pose of {began}\n", "time_s,x_m,y_m,z_m,yaw_deg\n"]
         lines += [f"{t:.3f},{x:.5f},{y:.5f},{z:.5f},{yaw:.2f}\n" for t, x, y, z, yaw in self._track]
-        tmp = self.tracking.with_name(f".{self.tracking.name}.{os.getpid()}.tmp")
-        tmp.write_text("".join(lines), encoding="utf-8")
-        os.replace(tmp, self.tracking)
+        names = ",".join(f"{j.name}_deg" for j in self.board.joints)
+        joints = [f"# polypod emulate --physics: each joint's true angle (the model's, degrees) in {began}\n",
+                  f"time_s,{names}\n"]
+        joints += [f"{t[0]:.3f}," + ",".join(f"{math.degrees(v):.2f}" for v in q) + "\n"
+                   for t, q in zip(self._track, self._joint_track)]
+        for path, text in ((self.joints_file, joints), (self.tracking, lines)):    # the track last: it says done
+            tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+            tmp.write_text("".join(text), encoding="utf-8")
+            os.replace(tmp, path)
 
     def place(self) -> None:
         """What the hands do between walks: the robot back at the start, straight (held
