@@ -64,6 +64,14 @@ def emulate(args) -> int:
         raise ValueError("--set does not carry into the emulated board's copy: pass it to the commands you run "
                          "against the emulator")
     board = load(args)
+    if args.physics is None:
+        given = [o for o, v, default in (("--terrain", args.terrain, "flat"), ("--seed", args.seed, 0),
+                                          ("--terrain-seeds", args.terrain_seeds, 1),
+                                          ("--horn-offsets-deg", args.horn_offsets_deg, 0.0),
+                                          ("--world-set", args.world_set, []), ("--tracking", args.tracking, None))
+                 if v != default]
+        if given:
+            raise ValueError(f"{', '.join(given)}: options of the physics virtual robot; add --physics")
     make = _physics_robot(args, board) if args.physics is not None else None
     directory = Path(args.dir) if args.dir else Path(tempfile.mkdtemp(prefix="polypod-emulate-"))
     stop = threading.Event()
