@@ -20,6 +20,11 @@ pytest.importorskip("mujoco")
 pytestmark = pytest.mark.slow
 
 TERRAIN, SEED, TRIALS, CYCLES = "rugose:0.17", 1, 2, 2
+# The walks are on the wall clock: short ramps keep them short (the agreement is between
+# two paths walking the same board, any board); the joints' test on flat ground also
+# walks the gait at twice the paper's frequency
+RAMPS = (("ramp_s = 2.0", "ramp_s = 0.5"), ("stop_ramp_s = 1.0", "stop_ramp_s = 0.5"))
+FAST = RAMPS + (("period_s = 6.0", "period_s = 3.0"),)
 SWEEP = ["experiment", "av-sweep", "--only", f"terrain={TERRAIN}", "--only", "a_v_deg=20,30",
          "--trials", str(TRIALS), "--cycles", str(CYCLES), "--seed", str(SEED), "--json"]
 # Agreement: the hardware path's mean within this many of the larger of the two sides'
@@ -46,11 +51,22 @@ def virtual(tmp_path_factory):
         if line.startswith("Ctrl-C") or time.monotonic() > t_end:
             break
     assert proc.poll() is None, proc.stderr.read()
-    yield d, cli_env
+    yield fast_board(d, RAMPS), cli_env
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=30)
     print(err)
     assert proc.returncode == 0 and "cannot keep up" not in err, err
+
+
+def fast_board(d, changes=FAST):
+    """The emulator's copy of the board with these changes, beside it (its calibration too)."""
+    text = (d / "centipede12.toml").read_text()
+    for old, new in changes:
+        assert old in text, old
+        text = text.replace(old, new)
+    (d / "fast.toml").write_text(text)
+    (d / "fast.calibration.toml").write_text((d / "centipede12.calibration.toml").read_text())
+    return d
 
 
 def polypod(args, env, code: str = "", timeout: float = 600) -> subprocess.CompletedProcess:
@@ -61,7 +77,7 @@ def polypod(args, env, code: str = "", timeout: float = 600) -> subprocess.Compl
 
 
 def hardware_sweep(d, env, *extra, code: str = "", board: str | None = None):
-    done = polypod([*SWEEP, *extra, "--hardware", "--board", board or str(d / "centipede12.toml"),
+    done = polypod([*SWEEP, *extra, "--hardware", "--board", board or str(d / "fast.toml"),
                     "--tracking", str(d / "tracking.csv"), "--prompts", "auto"], env, code)
     assert done.returncode == 0, done.stderr[-3000:]
     return json.loads(done.stdout)["rows"], done.stderr
@@ -70,7 +86,7 @@ def hardware_sweep(d, env, *extra, code: str = "", board: str | None = None):
 @pytest.fixture(scope="module")
 def simulated(virtual):
     d, env = virtual
-    done = polypod([*SWEEP, "--sim", "physics", "--board", str(d / "centipede12.toml"), "--workers", "1"], env)
+    done = polypod([*SWEEP, "--sim", "physics", "--board", str(d / "fast.toml"), "--workers", "2"], env)
     assert done.returncode == 0, done.stderr[-3000:]
     return {r["a_v_deg"]: r for r in json.loads(done.stdout)["rows"]}
 
@@ -115,7 +131,7 @@ def flat(tmp_path_factory):
         if line.startswith("Ctrl-C"):
             break
     assert proc.poll() is None, proc.stderr.read()
-    yield d, env
+    yield fast_board(d), env
     proc.send_signal(signal.SIGINT)
     proc.communicate(timeout=30)
 
@@ -169,7 +185,7 @@ def joint_misses(d, env, code="", board=None) -> tuple[dict, str]:
     import numpy as np
     track = d / "tracking.joints.csv"
     before = track.stat().st_mtime if track.exists() else 0.0
-    done = polypod(["run", "--hardware", "--board", board or str(d / "centipede12.toml"), "--cycles",
+    done = polypod(["run", "--hardware", "--board", board or str(d / "fast.toml"), "--cycles",
                     str(JOINT_CYCLES), "--controller", "open:30"], env, code)
     t_end = time.monotonic() + 10
     while (not track.exists() or track.stat().st_mtime == before) and time.monotonic() < t_end:
@@ -177,7 +193,7 @@ def joint_misses(d, env, code="", board=None) -> tuple[dict, str]:
     if done.returncode != 0:
         return {}, done.stdout + done.stderr
     hw, t_hw = read_joints(track)
-    sim, t_sim = _simulated(str(d / "centipede12.toml"))
+    sim, t_sim = _simulated(str(d / "fast.toml"))
     span = min(t_hw[-1], t_sim[-1])
     grid = np.arange(0.5, span - 0.5, 0.02)
     return {name: float(np.sqrt(np.mean((np.interp(grid, t_hw, hw[name]) - np.interp(grid, t_sim, sim[name])) ** 2)))
@@ -220,11 +236,11 @@ def test_a_mistake_planted_in_the_hardware_path_is_seen(flat, mistake, tmp_path)
     board = None
     if "board_edit" in plant:
         section, old, new = plant["board_edit"]
-        text = (d / "centipede12.toml").read_text()
+        text = (d / "fast.toml").read_text()
         end = text.index(old, text.index(section))
-        board = tmp_path / "centipede12.toml"
+        board = tmp_path / "fast.toml"
         board.write_text(text[:end] + new + text[end + len(old):])
-        (tmp_path / "centipede12.calibration.toml").write_text((d / "centipede12.calibration.toml").read_text())
+        (tmp_path / "fast.calibration.toml").write_text((d / "fast.calibration.toml").read_text())
         board = str(board)
     misses, err = joint_misses(d, env, plant.get("code", ""), board)
     if not misses:                       # it did not walk: it must have stopped safely, saying why

@@ -52,6 +52,10 @@ def register(sub) -> None:
     p.add_argument("--world-set", action="append", default=[], metavar="KEY=VALUE",
                    help="with --physics: a board value of the world's robot only (the firmware keeps the board's): "
                         "a robot unlike its board, e.g. geometry.h_l_m=0.012")
+    p.add_argument("--hidden-robot", type=number(0, 2**31, integer=True), default=None, metavar="SEED",
+                   help="with --physics: a robot whose physical parameters (the design space's `physics:` ones: "
+                        "friction, bands, toe springs) are drawn with this seed, kept from you in "
+                        "DIR/hidden_robot.toml: identify it from its experiments (docs/studies.md)")
     p.add_argument("--tracking", default=None, metavar="CSV",
                    help="with --physics: the motion-capture file each walk's true pose is written to "
                         "(default DIR/tracking.csv; `experiment --hardware --tracking CSV` reads it)")
@@ -68,7 +72,8 @@ def emulate(args) -> int:
         given = [o for o, v, default in (("--terrain", args.terrain, "flat"), ("--seed", args.seed, 0),
                                           ("--terrain-seeds", args.terrain_seeds, 1),
                                           ("--horn-offsets-deg", args.horn_offsets_deg, 0.0),
-                                          ("--world-set", args.world_set, []), ("--tracking", args.tracking, None))
+                                          ("--world-set", args.world_set, []), ("--tracking", args.tracking, None),
+                                          ("--hidden-robot", args.hidden_robot, None))
                  if v != default]
         if given:
             raise ValueError(f"{', '.join(given)}: options of the physics virtual robot; add --physics")
@@ -127,7 +132,9 @@ def _physics_robot(args, board):
     from polypod.cli.sim_study import physics_changes
     from polypod.sim.physics_params import DEFAULT
     from polypod.sim.terrain import make_terrain
-    params = replace(DEFAULT, **dict(physics_changes(args.physics)))
+    changes = dict(physics_changes(args.physics))
+    hidden = _hidden_robot(args.hidden_robot) if args.hidden_robot is not None else {}
+    params = replace(DEFAULT, **{**hidden, **changes})
     make_terrain(args.terrain, args.seed)               # a bad spec says so now
     load_board(board.path, tuple(args.world_set))       # and so does a bad --world-set
     draw = random.Random(args.seed)
@@ -136,9 +143,29 @@ def _physics_robot(args, board):
 
     def make(directory):
         from polypod.emulators.physics_robot import PhysicsRobot
+        if hidden:
+            from polypod.boards.files import write_atomic
+            Path(directory).mkdir(parents=True, exist_ok=True)
+            write_atomic(str(Path(directory) / "hidden_robot.toml"),
+                         "# polypod emulate --hidden-robot: the virtual robot's physical parameters (PhysicsParams\n"
+                         "# fields), drawn from the design space; compare with what identify recovers\n" +
+                         "".join(f"{k} = {v!r}\n" for k, v in sorted(hidden.items())))
         return PhysicsRobot(board, directory, args.seed, args.terrain, args.terrain_seeds, params,
                             tuple(args.world_set), offsets, args.tracking)
     return make
+
+
+def _hidden_robot(seed: int) -> dict[str, float]:
+    """The design space's physics parameters drawn uniformly (log-uniformly where its
+    scale says so) with `seed`: {PhysicsParams field: value}."""
+    import dataclasses
+    import random
+    from polypod.lab.design_space import from_unit, load_space
+    space = load_space()
+    physical = dataclasses.replace(space, params=tuple(p for p in space.params if p.kind == "physics"))
+    rng = random.Random(seed)
+    robot = from_unit(physical, [rng.random() for _ in physical.params])
+    return {physical.param(name).target: value for name, value in robot.items()}
 
 
 def _hold_from_stdin(robot) -> None:

@@ -25,6 +25,10 @@ def add_sample_arguments(p) -> None:
     from polypod.cli.common import number
     p.add_argument("--space", default=None, metavar="TOML",
                    help="design-space file (default: the shipped polypod/lab/design_space.toml)")
+    p.add_argument("--params", default=None, metavar="NAMES",
+                   help="draw only these parameters of the space, comma-separated names or a landing kind "
+                        "(board, physics, counts; e.g. physics: what a ruler and a scale cannot measure); the "
+                        "others stay at their shipped values")
     p.add_argument("--seed", type=number(0, 2**31, integer=True), default=0,
                    help="seed of the quasi-random draw of robots, 0..2147483648 (default 0)")
     p.add_argument("--sim", choices=("physics", "kinematic"), default="physics", help="simulator (default physics)")
@@ -35,6 +39,20 @@ def add_sample_arguments(p) -> None:
                    help="walk the shipped robot too, as robot 0 (the drawn ones follow)")
     p.add_argument("--out", default=None, metavar="DIR",
                    help="write trials.jsonl, robots.json, deciders.json and PNG figures here")
+
+
+def restrict(space, names: str | None):
+    """The space with only the parameters `--params` names (all when None)."""
+    import dataclasses
+    if not names:
+        return space
+    wanted = [n.strip() for n in names.split(",") if n.strip()]
+    kinds = {p.kind for p in space.params}
+    unknown = [n for n in wanted if n not in space.names and n not in kinds]
+    if unknown or not wanted:
+        raise ValueError(f"--params {names}: {', '.join(unknown) or 'nothing'} is neither a parameter of "
+                         f"{space.path} ({', '.join(space.names)}) nor a kind ({', '.join(sorted(kinds))})")
+    return dataclasses.replace(space, params=tuple(p for p in space.params if p.name in wanted or p.kind in wanted))
 
 
 def _robots(space, args) -> list[dict]:
@@ -88,7 +106,7 @@ def sample_handler(args) -> int:
     refuse_clashes(args, sample_study.OUTPUT_FILES)
     if _check(args):
         return 2
-    space = load_space(args.space, board=args.board)
+    space = restrict(load_space(args.space, board=args.board), args.params)
     robots = _robots(space, args)
     a_vs = tuple(float(x) for x in args.a_v.split(",")) if args.a_v else sample_study.A_V_DEG
     if len(a_vs) < 2 or a_vs[0] != 0.0 or sorted(set(a_vs)) != list(a_vs):
@@ -129,7 +147,7 @@ def handler(args) -> int:
     from polypod.lab import identify, sample_study
     from polypod.lab.design_space import load_space
     refuse_clashes(args, ("identify.json",) + (() if args.from_dir else sample_study.OUTPUT_FILES))
-    space = load_space(args.space, board=args.board)
+    space = restrict(load_space(args.space, board=args.board), args.params)
     a_vs = tuple(sample_study.A_V_DEG)
     targets = identify.load_targets(args.targets, a_vs)
     if args.from_dir:

@@ -19,6 +19,7 @@ EXTRA_BENCHES = (  # (title, "module:function", in --quick); each function(board
     ("studies at scale", "polypod.lab.bench_scale:run", False),
     ("live page and video", "polypod.lab.bench_live:run", False),
     ("real-time loop under CPU load", "polypod.lab.bench_realtime:run", False),
+    ("the virtual robot in physics", "polypod.lab.bench_physics_robot:run", False),
 )
 
 
