@@ -310,7 +310,7 @@ class Firmware:
             hooks.probe(t_g, w.stance, reading, w.goals)
         if hooks.recorder is not None:
             hooks.recorder.tick(t_g, now_s, w.goals, self.latest, w.stance, reading, a_applied, w.blend.target_rad,
-                                self.loop)
+                                self.loop, hal.head_pose())
         w.cyc.add(reading.counts, w.blend.target_rad, a_applied)
         w.win_sum, w.win_n = w.win_sum + a_applied, w.win_n + 1
         try:
@@ -422,7 +422,7 @@ class Firmware:
                 "present_deg": self.latest.degrees(), "present_age_s": self.latest.ages_s(now_s),
                 "a_v_deg": deg(blend.value_rad), "a_v_target_deg": deg(blend.target_rad),
                 "ticks": loop.ticks, "overruns": loop.overruns, "missed_periods": loop.missed,
-                "health": self.hal.health()}
+                "pose": _rounded(self.hal.head_pose()), "health": self.hal.health()}
 
     def _log_cycle(self, rec: dict) -> None:
         g = "n/a" if rec["gamma"] is None else f"{rec['gamma']:.3f}"
@@ -462,7 +462,7 @@ class Hooks:
     # probe(t_s, stance, reading, goals): every walking tick, after the goals are computed
     # and before they are written
     probe: Callable | None = None
-    # recorder.tick(t_s, now_s, goals, latest, stance, reading, a_v, a_v_target, loop): every
+    # recorder.tick(t_s, now_s, goals, latest, stance, reading, a_v, a_v_target, loop, pose): every
     # walking tick (`run --record`, tools/record.py); raises TelemetryError when its file
     # cannot be written (a safe stop)
     recorder: object | None = None
@@ -541,6 +541,11 @@ class _CycleAccumulator:
 
     def mean_applied(self) -> float:
         return self.sum_applied / self.n if self.n else 0.0
+
+
+def _rounded(pose) -> list | None:
+    """A head pose for the live state: millimetres and four decimals of the quaternion."""
+    return None if pose is None else [round(v, 3) for v in pose[:3]] + [round(v, 4) for v in pose[3:]]
 
 
 def _event_line(ev: dict) -> str:

@@ -133,3 +133,9 @@ class Hal:
     def odometry_m(self) -> tuple[float, float] | None:
         """Ground truth (x along the initial heading, y) of the body centre, simulators only."""
         return None
+
+    def head_pose(self) -> tuple[float, ...] | None:
+        """The head's pose in the world, (x, y, z metres, qw, qx, qy, qz): the world-to-head
+        transform of a recording's /tf. Where it is known (the simulators; on the robot a
+        motion-capture feed); None elsewhere."""
+        return None

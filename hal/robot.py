@@ -60,10 +60,12 @@ class HardwareHal(Hal):
 
     Options: `sync_read_xl` reads the Protocol 2.0 servos' present positions every tick
     by one sync read (off by default: the 1.0 round-robin is the only per-tick read);
-    `sysfs_root` where the USB latency timer is looked up.
+    `sysfs_root` where the USB latency timer is looked up; `mocap` a motion-capture feed
+    file (hal/mocap.py): the head's pose, and the odometry of its position.
     """
 
-    def __init__(self, board, clock=None, *, sync_read_xl: bool | None = None, sysfs_root: str = "/sys"):
+    def __init__(self, board, clock=None, *, sync_read_xl: bool | None = None, sysfs_root: str = "/sys",
+                 mocap: str | None = None):
         clock = clock or MonotonicClock()
         if sync_read_xl is None:
             sync_read_xl = board.sync_read_present
@@ -77,6 +79,19 @@ class HardwareHal(Hal):
         i2c = bus_path(board.sensors.i2c_bus)
         contacts = Guarded(contacts_class(board)(board, clock, self.emit), f"I2C bus {i2c}", i2c)
         super().__init__(board=board, clock=clock, joints=joints, contacts=contacts, is_simulated=False)
+        self._feed = None
+        if mocap:
+            from polypod.hal.mocap import PoseFeed
+            self._feed = PoseFeed(mocap, said=lambda text: self.emit("mocap", message=text))
+
+    def head_pose(self) -> tuple[float, ...] | None:
+        return None if self._feed is None else self._feed.pose()
+
+    def odometry_m(self) -> tuple[float, float] | None:
+        """The motion capture's head position, where there is one: over a cycle the head
+        moves as the body centre does, within the body's sway."""
+        pose = self.head_pose()
+        return None if pose is None else (pose[0], pose[1])
 
     def configure(self) -> None:
         self.joints.configure()

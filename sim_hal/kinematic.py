@@ -233,6 +233,11 @@ class KinematicSim(Hal):
         c, s = math.cos(self.heading_rad), math.sin(self.heading_rad)
         return (self.x_m + c * centre_x_m - s * centre_y_m, self.y_m + s * centre_x_m + c * centre_y_m)
 
+    def head_pose(self) -> tuple[float, ...]:
+        """The head on the ground plane (this simulator has no heights): x, y, 0, its heading."""
+        half = 0.5 * self.heading_rad
+        return (self.x_m, self.y_m, 0.0, math.cos(half), 0.0, 0.0, math.sin(half))
+
     def truth(self) -> Truth:
         c, s = math.cos(self.heading_rad), math.sin(self.heading_rad)
         toes = tuple((self.x_m + c * x - s * y, self.y_m + s * x + c * y, z)

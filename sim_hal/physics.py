@@ -90,6 +90,7 @@ class PhysicsSim(Hal):
         self._thresholds = [leg.threshold_counts for leg in board.legs]
         self._touch_adr = np.array([self.model.sensor_adr[name(S, f"touch_{leg.name}")] for leg in board.legs])
         self._modules = np.array([name(B, f"module_{i}") for i in range(1, board.modules + 1)])
+        self._head = name(B, "head")
         G = mj.mjtObj.mjOBJ_GEOM
         self._bellies = np.array([name(G, f"belly_{i}") for i in range(1, board.modules + 1)])
         self._lift_qadr = np.array([self.model.jnt_qposadr[name(J, f"lift_{leg.name}")] for leg in board.legs])
@@ -200,6 +201,10 @@ class PhysicsSim(Hal):
         in the terrain frame (as the kinematic simulator reports it)."""
         xy = self.data.geom_xpos[self._bellies, :2].mean(axis=0)
         return float(xy[0]), float(xy[1])
+
+    def head_pose(self) -> tuple[float, ...]:
+        """The head body's position and orientation in the terrain frame."""
+        return (*self.data.xpos[self._head].tolist(), *self.data.xquat[self._head].tolist())
 
     def health(self) -> dict:
         return {"sim_time_s": float(self.data.time)}

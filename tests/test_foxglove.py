@@ -21,7 +21,8 @@ SUBPROTOCOL = "foxglove.sdk.v1"          # the protocol's name as foxglove-sdk's
 MESSAGE_DATA = 0x01                      # binary opcode: subscription id (u32), log time (u64), payload
 TOPICS = {"/joints": ("polypod/Joints", "ros1"), "/contacts": ("polypod/Contacts", "ros1"),
           "/loop": ("polypod/Loop", "ros1"), "/joint_states": ("foxglove_msgs/JointStates", "ros1"),
-          "/robot_description": ("std_msgs/String", "ros1"), "/cycle": ("polypod.Cycle", "json"),
+          "/robot_description": ("std_msgs/String", "ros1"), "/tf": ("tf2_msgs/TFMessage", "ros1"),
+          "/cycle": ("polypod.Cycle", "json"),
           "/log": ("foxglove.Log", "json")}
 
 
@@ -77,7 +78,7 @@ def test_a_foxglove_client_subscribes_and_receives_the_run(tmp_path, cli_env, bo
             # the per-tick schemas name every joint of the board
             assert all(f"float64 {name}" in channels["/joints"]["schema"] for name in board12.joint_names)
 
-            wanted = ("/joints", "/joint_states", "/cycle", "/robot_description")
+            wanted = ("/joints", "/joint_states", "/cycle", "/robot_description", "/tf")
             ws.send(json.dumps({"op": "subscribe", "subscriptions": [
                 {"id": k, "channelId": channels[t]["id"]} for k, t in enumerate(wanted)]}))
             got = {t: [] for t in wanted}
@@ -106,6 +107,9 @@ def test_a_foxglove_client_subscribes_and_receives_the_run(tmp_path, cli_env, bo
     assert urdf.get("name") == "polypod_centipede12"
     moving = sorted(j.get("name") for j in urdf.iter("joint") if j.get("type") != "fixed")
     assert got["/joint_states"] and all(sorted(j.name for j in m.joints) == moving for m in got["/joint_states"])
+    # and where the robot is: world -> head, from the simulator's pose in the live state
+    assert got["/tf"] and {(m.transforms[0].header.frame_id, m.transforms[0].child_frame_id)
+                           for m in got["/tf"]} == {("world", "head")}
 
 
 def test_without_the_library_the_error_says_how_to_install_it(capsys, monkeypatch):

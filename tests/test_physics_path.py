@@ -180,13 +180,13 @@ def _simulated(board_path):
     return _SIMULATED[board_path]
 
 
-def joint_misses(d, env, code="", board=None) -> tuple[dict, str]:
+def joint_misses(d, env, code="", board=None, extra=()) -> tuple[dict, str]:
     """RMS (deg) of each joint's true angle walking `run --hardware` against the simulator's."""
     import numpy as np
     track = d / "tracking.joints.csv"
     before = track.stat().st_mtime if track.exists() else 0.0
     done = polypod(["run", "--hardware", "--board", board or str(d / "fast.toml"), "--cycles",
-                    str(JOINT_CYCLES), "--controller", "open:30"], env, code)
+                    str(JOINT_CYCLES), "--controller", "open:30", *extra], env, code)
     t_end = time.monotonic() + 10
     while (not track.exists() or track.stat().st_mtime == before) and time.monotonic() < t_end:
         time.sleep(0.1)
@@ -200,10 +200,19 @@ def joint_misses(d, env, code="", board=None) -> tuple[dict, str]:
             for name in hw}, done.stderr
 
 
-def test_the_gait_reaches_every_joint_as_in_the_simulator(flat):
+def test_the_gait_reaches_every_joint_as_in_the_simulator(flat, tmp_path):
     d, env = flat
-    misses, err = joint_misses(d, env)
+    tel, rec = tmp_path / "walk.jsonl", tmp_path / "walk.mcap"
+    misses, err = joint_misses(d, env, extra=["--mocap", str(d / "pose"), "--telemetry", str(tel),
+                                              "--record", str(rec)])
     assert misses, err[-2000:]
+    # the virtual motion capture in the loop: the cycle's displacement, and world -> head
+    from polypod.firmware.telemetry import read_telemetry
+    from test_record import read_back
+    (cycle,) = read_telemetry(str(tel))[1]
+    assert cycle["displacement_bl"] > 0.3, cycle            # about 0.6 BL a cycle on flat ground
+    tf = [m.transforms[0].transform.translation for _, m in read_back(rec)[2]["/tf"]]
+    assert tf[-1].x - tf[0].x > 0.2 and all(0.02 < t.z < 0.2 for t in tf)
     worst = max(misses, key=misses.get)
     print(f"joints, hardware path vs simulator, RMS: worst {worst} {misses[worst]:.2f} deg, median "
           f"{sorted(misses.values())[len(misses) // 2]:.2f} deg")

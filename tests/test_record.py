@@ -17,7 +17,7 @@ from polypod.firmware.telemetry import read_telemetry
 
 TOPICS = {"/joints": "polypod/Joints", "/contacts": "polypod/Contacts", "/loop": "polypod/Loop",
           "/joint_states": "foxglove_msgs/JointStates", "/robot_description": "std_msgs/String",
-          "/cycle": "polypod.Cycle", "/log": "foxglove.Log"}
+          "/tf": "tf2_msgs/TFMessage", "/cycle": "polypod.Cycle", "/log": "foxglove.Log"}
 # centipede12 runs at 100 Hz; with a 0.5 s gait cycle that is 50 ticks a cycle
 HALF_S_CYCLE = ["--terrain", "flat", "--set", "gait.period_s=0.5", "--set", "loop.ramp_s=0.2",
                 "--set", "loop.stop_ramp_s=0.2"]
@@ -79,8 +79,8 @@ def test_a_recorded_run_reads_back_tick_by_tick_and_cycle_by_cycle(tmp_path, boa
     # the channels and their schemas; one message a tick (3 cycles x 50 ticks), one a cycle
     assert {c.topic: summary.schemas[c.schema_id].name for c in summary.channels.values()} == TOPICS
     counts = {c.topic: summary.statistics.channel_message_counts[i] for i, c in summary.channels.items()}
-    assert {t: counts[t] for t in ("/joints", "/contacts", "/loop", "/joint_states")} == dict.fromkeys(
-        ("/joints", "/contacts", "/loop", "/joint_states"), 150)
+    assert {t: counts[t] for t in ("/joints", "/contacts", "/loop", "/joint_states", "/tf")} == dict.fromkeys(
+        ("/joints", "/contacts", "/loop", "/joint_states", "/tf"), 150)
     assert counts["/cycle"] == 3 and counts["/robot_description"] == 1
 
     header, cycles, tel_summary = read_telemetry(str(tel))
@@ -123,6 +123,18 @@ def test_a_recorded_run_reads_back_tick_by_tick_and_cycle_by_cycle(tmp_path, boa
     assert math.isclose(position["lift_L3"], max(0.0, lift_3), abs_tol=1e-12)
     assert math.isclose(position["lift_R3"], max(0.0, -lift_3), abs_tol=1e-12)
     assert position["knee_L3"] == 0.0 and states.timestamp.to_nsec() == t_ns == joints[100][0]
+
+    # the world -> head transform of every tick, stamped as the tick: the kinematic sim's
+    # head on the ground plane, turned about z only, and going somewhere
+    tf = [(t_ns, m.transforms[0]) for t_ns, m in msgs["/tf"]]
+    assert [t_ns for t_ns, _ in tf] == [t for t, _ in joints]
+    assert {(t.header.frame_id, t.child_frame_id) for _, t in tf} == {("world", "head")}
+    assert all(t.header.stamp.to_nsec() == t_ns for t_ns, t in tf)
+    rot = [t.transform.rotation for _, t in tf]
+    assert all(r.x == r.y == 0.0 and math.isclose(r.w ** 2 + r.z ** 2, 1.0) for r in rot)
+    assert all(t.transform.translation.z == 0.0 for _, t in tf)
+    first, last = tf[0][1].transform.translation, tf[-1][1].transform.translation
+    assert math.hypot(last.x - first.x, last.y - first.y) > 0.1
 
     # the log: the cycle lines, as foxglove.Log at INFO
     lines = [(m["level"], m["message"]) for _, m in msgs["/log"]]

@@ -14,6 +14,10 @@ from the board, so every joint and leg is a named field, e.g. /joints.goal_deg.l
                                                  present one (the goal until one is read), which
                                                  drives the model in Foxglove's 3D panel
   /robot_description  std_msgs/String            the URDF (sim_hal/urdf.py), once
+  /tf                 tf2_msgs/TFMessage         per tick where the body's pose is known (both
+                                                 simulators; on the robot a motion-capture feed,
+                                                 `run --hardware --mocap`): world -> head, so the
+                                                 robot walks through the world in the 3D panel
   /cycle              polypod.Cycle (JSON)       per cycle: the telemetry's cycle record
   /log                foxglove.Log (JSON)        the run's log lines: events, faults, cycle lines
 The telemetry's header and summary are the file's metadata "header" and "summary" (each
@@ -72,6 +76,9 @@ def _definition(main: str, *used: tuple[str, str]) -> str:
     return main + "".join(f"\n{SEPARATOR}\nMSG: {name}\n{text}" for name, text in used)
 
 
+WORLD, HEAD = b"world", b"head"      # the /tf frames: the terrain's, and the URDF's root link
+
+
 def _ros_string(text: str) -> bytes:
     data = text.encode("utf-8")
     return struct.pack("<I", len(data)) + data
@@ -125,6 +132,14 @@ class Channels:
                 f"time timestamp\n{js}[] joints",
                 (js, "string name\nfloat64 position\nfloat64 velocity\nfloat64 acceleration\nfloat64 effort")), "ros1"),
             "/robot_description": ("std_msgs/String", "ros1msg", "string data", "ros1"),
+            "/tf": ("tf2_msgs/TFMessage", "ros1msg", _definition(
+                "geometry_msgs/TransformStamped[] transforms",
+                ("geometry_msgs/TransformStamped", "std_msgs/Header header\nstring child_frame_id\n"
+                                                   "geometry_msgs/Transform transform"),
+                ("std_msgs/Header", "uint32 seq\ntime stamp\nstring frame_id"),
+                ("geometry_msgs/Transform", "geometry_msgs/Vector3 translation\ngeometry_msgs/Quaternion rotation"),
+                ("geometry_msgs/Vector3", "float64 x\nfloat64 y\nfloat64 z"),
+                ("geometry_msgs/Quaternion", "float64 x\nfloat64 y\nfloat64 z\nfloat64 w")), "ros1"),
             "/cycle": ("polypod.Cycle", "jsonschema", json.dumps(_cycle_schema(legs)), "json"),
             "/log": ("foxglove.Log", "jsonschema", json.dumps(LOG_SCHEMA), "json"),
         }
@@ -133,6 +148,8 @@ class Channels:
         self._joints = struct.Struct(f"<{1 + 3 * self.n_joints}d")
         self._contacts = struct.Struct(f"<{1 + self.n_legs}d{2 * self.n_legs}b")
         self._loop = struct.Struct("<4d2I")
+        # one transform: count, header (seq, stamp, "world"), "head", translation, rotation (x y z w)
+        self._tf = struct.Struct(f"<IIIII{len(WORLD)}sI{len(HEAD)}s7d")
         # the URDF's joints: the board's, then each leg's passive pivot and knee, which a
         # publisher fills from the lift servo (sim_hal/urdf.py): lift_Li = max(0, leg_lift_i),
         # lift_Ri = max(0, -leg_lift_i), knees 0
@@ -165,6 +182,12 @@ class Channels:
         args[0], args[1] = divmod(t_ns, 1_000_000_000)
         args[5::6] = values
         return self._js.pack(*args)
+
+    def tf(self, t_ns: int, pose) -> bytes:
+        """The world-to-head transform of a head pose (x, y, z, qw, qx, qy, qz)."""
+        x, y, z, qw, qx, qy, qz = pose
+        sec, nsec = divmod(t_ns, 1_000_000_000)
+        return self._tf.pack(1, 0, sec, nsec, len(WORLD), WORLD, len(HEAD), HEAD, x, y, z, qx, qy, qz, qw)
 
     def robot_description(self) -> bytes:
         return _ros_string(self.urdf)
@@ -226,7 +249,7 @@ class Recorder:
         self._thread.start()
 
     # ------------------------------------------------------------ the loop's side
-    def tick(self, t_s, now_s, goals, latest, stance, reading, a_v_rad, a_v_target_rad, loop) -> None:
+    def tick(self, t_s, now_s, goals, latest, stance, reading, a_v_rad, a_v_target_rad, loop, pose=None) -> None:
         """One walking tick: its values are copied and queued (microseconds); a write that
         failed before is raised here, once, as the TelemetryError the firmware stops on."""
         if self.error is not None and not self._raised:
@@ -238,7 +261,7 @@ class Recorder:
         self.ticks += 1
         self._queue.put(("tick", self._last_ns, t_s, now_s, goals[:], latest.rad[:], latest.t_s[:],
                          list(reading.counts), list(reading.states), stance[:], a_v_rad, a_v_target_rad,
-                         loop.late_s, loop.overruns, loop.missed))
+                         loop.late_s, loop.overruns, loop.missed, pose))
         if self._queue.qsize() > self._max_backlog:
             self._catch_up()
 
@@ -306,7 +329,7 @@ class Recorder:
         w, ids, ch = self._writer, self._ids, self.channels
         kind, t_ns = item[0], item[1]
         if kind == "tick":
-            _, _, t_s, now_s, goals, present, read_at, counts, states, stance, a_v, a_t, late_s, over, missed = item
+            _, _, t_s, now_s, goals, present, read_at, counts, states, stance, a_v, a_t, late_s, over, missed, pose = item
             w.add_message(ids["/joints"], t_ns, ch.joints(t_s, _degrees(goals), _degrees(present),
                                                           [NAN if r is None else now_s - r for r in read_at]), t_ns)
             w.add_message(ids["/contacts"], t_ns, ch.contacts(t_s, [NAN if c is None else c for c in counts],
@@ -315,6 +338,8 @@ class Recorder:
                                                       NAN if late_s is None else 1e3 * late_s, over, missed), t_ns)
             angles = [g if p is None else p for g, p in zip(goals, present)]
             w.add_message(ids["/joint_states"], t_ns, ch.joint_states(t_ns, angles), t_ns)
+            if pose is not None:
+                w.add_message(ids["/tf"], t_ns, ch.tf(t_ns, pose), t_ns)
         elif kind == "cycle":
             w.add_message(ids["/cycle"], t_ns, ch.cycle(item[2]), t_ns)
             self._sync()

@@ -99,6 +99,7 @@ def emulate(args) -> int:
             if make:
                 print(f"tracking: {robot.tracking}   (--tracking for experiment --hardware; written after each "
                       f"walk, and the robot is put back at the start)")
+                print(f"mocap: {robot.pose_file}   (--mocap for run --hardware: the head's pose, live)")
             print(f"try:   polypod doctor --board {robot.board_path}")
             print("type `up` + Enter to hold the robot off the ground (every toe in the air, as calibrate "
                   "contacts asks), `down` to stand it again")

@@ -311,6 +311,8 @@ class FoxgloveBridge:
                                          rec["overruns"], rec["missed_periods"]))
         angles = [math.radians(g if math.isnan(p) else p) for g, p in zip(goal, present)]   # not read yet: the goal
         self._send("/joint_states", now, ch.joint_states(now, angles))
+        if rec.get("pose"):
+            self._send("/tf", now, ch.tf(now, rec["pose"]))
         for ev in rec.get("events", ()):
             self._log(now, logging.WARNING, _event_line(ev))
 

@@ -35,6 +35,10 @@ def register(sub) -> None:
                    help="also record every tick (goals, present angles, contacts, A_v, lateness), every cycle "
                         "and the log into an MCAP file that Foxglove and PlotJuggler open (the foxglove extra)")
     p.add_argument("--realtime", action="store_true", help="pace the simulator to the wall clock")
+    p.add_argument("--mocap", default=None, metavar="FILE",
+                   help="with --hardware: a motion-capture feed, a file your tracker keeps replacing with the head's "
+                        "latest pose (one line: unix_time_s x_m y_m z_m qw qx qy qz; `polypod emulate --physics` "
+                        "writes DIR/pose): each cycle's displacement, and world -> head in --record and live")
     p.add_argument("--stall", choices=("stop", "count"), default="stop",
                    help="a joint jammed off its path: stop safely (default, always on hardware) or, in a "
                         "simulator, count it and walk on as the experiments do")
@@ -65,7 +69,7 @@ def build(args, board):
     """The HAL the options ask for."""
     from polypod.backends import build_hal
     if args.hardware:
-        return build_hal(board, "hardware")        # which checks the bus budget first
+        return build_hal(board, "hardware", mocap=args.mocap)        # which checks the bus budget first
     from polypod.sim.terrain import make_terrain
     return build_hal(board, args.sim, terrain=make_terrain(terrain_spec(args), seed=args.seed), seed=args.seed,
                      realtime=args.realtime)
@@ -134,6 +138,9 @@ def run(args) -> int:
                           or args.stall != "stop"):
         raise ValueError("--terrain, --terrain-file, --sim, --realtime and --stall are simulator options; drop them "
                          "with --hardware (on the robot a jammed joint always stops it: the servos need it)")
+    if args.mocap and not args.hardware:
+        raise ValueError("--mocap is the robot's motion capture: a simulator knows where its robot is; add "
+                         "--hardware or drop it")
     check_record(args)
     spec = terrain_spec(args) or ""
     refuse_overwrite({"--telemetry": args.telemetry, "--record": args.record, "--video": args.video,

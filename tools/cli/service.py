@@ -251,7 +251,9 @@ def install(board_src: Path, root: Path, exec_path: str, real: bool = False, for
         _write(root, f"{ETC_POLYPOD}/{VIRTUAL_ENV}",
                "# written by polypod service install --virtual: the virtual robot's board and its copy\n"
                f"POLYPOD_VIRTUAL_BOARD={board_word}\nPOLYPOD_BOARD={env_value('board file', virtual_board)}\n"
-               f"POLYPOD_VIRTUAL_ARGS={env_value('virtual robot options', virtual_args)}\n", report)
+               f"POLYPOD_VIRTUAL_ARGS={env_value('virtual robot options', virtual_args)}\n"
+               f"POLYPOD_MOCAP={env_value('motion capture', f'--mocap {VIRTUAL_DIR}/pose' if virtual_args else '')}\n",
+               report)
         _write(root, f"{UNITS_DIR}/{VIRTUAL_UNIT}",
                set_exec((DEPLOY / VIRTUAL_UNIT).read_text(encoding="utf-8"), exec_path), report)
         _write(root, f"{UNITS_DIR}/{VIRTUAL_DROPIN}", (DEPLOY / "polypod-virtual.conf").read_text(encoding="utf-8"),

@@ -23,10 +23,11 @@ turn a servo's ticks into the model's joint angle: angle = (ticks - centre) /
 (orientation x ticks a radian) - offset, the inverse of what the firmware writes.
 The calibration file the emulator writes holds them, as `calibrate zero` would find.
 
-Placement and motion capture: a walk is the span from the first servo's torque on to
-the last one's torque off. When a walk ends, the true body pose of the walk goes to the
-tracking file (time_s, x_m, y_m, z_m, yaw_deg; as `experiment --hardware --tracking`
-reads) and the robot is put back at the start, straight, on the next of
+Motion capture: every FEED_PERIOD_S the head's pose goes to DIR/pose, the live feed
+`run --hardware --mocap DIR/pose` reads (hal/mocap.py). A walk is the span from the
+first servo's torque on to the last one's torque off; when it ends, its true body pose
+goes to the tracking file (time_s, x_m, y_m, z_m, yaw_deg; as `experiment --hardware
+--tracking` reads) and the robot is put back at the start, straight, on the next of
 `terrain_seeds` terrains (seed, seed + 1, ...; as trial j of an experiment walks seed
 + j): the operator's hands between trials.
 """
@@ -53,6 +54,7 @@ BACKDRIVE_FRAC = 0.1        # ASSUMPTION: with torque off, the gear train (~250:
                             # servo's own controller, as in the physics simulator, and no such friction
 MAX_LAG_S = 0.25            # the world this far behind the wall clock: the machine cannot keep up, stop
 TRACK_PERIOD_S = 0.01       # motion-capture samples at 100 Hz
+FEED_PERIOD_S = 0.02        # the live pose file (hal/mocap.py's feed) rewritten at 50 Hz
 AX_FACTORY_SLOPE = 32       # AX compliance slope, factory value (e-manual)
 X_FACTORY_PWM = 885         # X series PWM Limit, factory value (e-manual)
 
@@ -83,6 +85,8 @@ class PhysicsRobot(VirtualRobot):
         self.terrain_now = f"terrain {terrain}, seed {seed}"
         self.horn_offsets_rad = {j.name: 0.0 for j in board.joints} | dict(horn_offsets_rad or {})
         self.tracking = Path(tracking) if tracking else self.directory / "tracking.csv"
+        self.pose_file = self.directory / "pose"          # the live feed: `run --hardware --mocap DIR/pose`
+        self._fed_s = -math.inf
         m = self.world.model
         import mujoco
         self._dof = np.array([m.jnt_dofadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, j.name)]
@@ -202,7 +206,17 @@ class PhysicsRobot(VirtualRobot):
                 s = self._servos[k]
                 s.hardware_error = s.hardware_error | 0x20     # overload: bit 5 in both protocols
             self._saturated_s[k] = 0.0
+        if self._stepped_sim_s - self._fed_s >= FEED_PERIOD_S:
+            self._fed_s = self._stepped_sim_s
+            self._feed()
         return self._follow_walk(bool(on.any()))
+
+    def _feed(self) -> None:
+        """The head's pose now, as a motion-capture feed line, renamed into place whole."""
+        line = f"{time.time():.4f} " + " ".join(f"{v:.5f}" for v in self.world.head_pose()) + "\n"
+        tmp = self.pose_file.with_name(f".{self.pose_file.name}.tmp")
+        tmp.write_text(line, encoding="ascii")
+        os.replace(tmp, self.pose_file)
 
     def _snapshot(self) -> None:
         """What the servos and toes read until the next step (arrays replaced whole)."""
