@@ -122,3 +122,22 @@ def test_a_walk_is_tracked_and_the_robot_put_back_at_the_start(robot):
     assert len(lines) - 2 >= 20                      # 0.3 s at 100 Hz
     assert robot.placements == 1
     assert robot.pose()[0] == pytest.approx(x0, abs=0.005)
+
+
+def test_a_machine_that_cannot_step_the_world_in_real_time_is_refused(robot):
+    import time
+    world_step = robot.world._advance
+
+    def slow(t_from, t_to):             # a machine 4x too slow: each step takes 4x the time it covers
+        time.sleep(4 * (t_to - t_from))
+        world_step(t_from, t_to)
+    robot.world._advance = slow
+    robot._stop.clear()
+    import threading
+    thread = threading.Thread(target=robot._run, daemon=True)
+    thread.start()
+    assert robot.failed.wait(10), robot.report()
+    robot._stop.set()
+    thread.join(2)
+    assert "this machine cannot keep up" in robot.failure and "behind the wall clock" in robot.failure
+    assert robot.real_time_factor() < 1.0

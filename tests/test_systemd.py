@@ -360,7 +360,9 @@ def test_the_service_walks_the_virtual_robot_in_physics(robot):
     policy = robot.run("/opt/polypod/bin/python", "-c",
                        f"import os; print(os.sched_getscheduler({virtual_pid}), os.sched_getparam({virtual_pid}))")
     assert policy.stdout.split()[0] == str(os.SCHED_FIFO) and "sched_priority=40" in policy.stdout, policy.stdout
-    robot.wait_journal("polypod.service", r"cycle 2: gamma", since=start, timeout_s=120)
+    # the virtual motion capture reaches the firmware: each cycle has its displacement
+    text = robot.wait_journal("polypod.service", r"cycle 2: gamma", since=start, timeout_s=120)
+    assert re.search(r"cycle 2: gamma [0-9.]+, A_v [0-9.]+ deg -> [0-9.]+ deg, displacement \+0\.\d+ BL", text), text
     robot.run("systemctl", "stop", "polypod.service", timeout=60)   # the walk ends: its track is written
     t_end = time.monotonic() + 10
     while robot.run("test", "-s", "/run/polypod-virtual/tracking.csv", check=False).returncode and \

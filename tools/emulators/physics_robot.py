@@ -26,8 +26,8 @@ The calibration file the emulator writes holds them, as `calibrate zero` would f
 Motion capture: every FEED_PERIOD_S the head's pose goes to DIR/pose, the live feed
 `run --hardware --mocap DIR/pose` reads (hal/mocap.py). A walk is the span from the
 first servo's torque on to the last one's torque off; when it ends, its true body pose
-goes to the tracking file (time_s, x_m, y_m, z_m, yaw_deg; as `experiment --hardware
---tracking` reads) and the robot is put back at the start, straight, on the next of
+(its last 10 minutes, for a longer walk) goes to the tracking file (time_s, x_m, y_m,
+z_m, yaw_deg; as `experiment --hardware --tracking` reads) and the robot is put back at the start, straight, on the next of
 `terrain_seeds` terrains (seed, seed + 1, ...; as trial j of an experiment walks seed
 + j): the operator's hands between trials.
 """
@@ -36,6 +36,7 @@ from __future__ import annotations
 import math
 import os
 import threading
+from collections import deque
 import time
 from pathlib import Path
 
@@ -54,6 +55,7 @@ BACKDRIVE_FRAC = 0.1        # ASSUMPTION: with torque off, the gear train (~250:
                             # servo's own controller, as in the physics simulator, and no such friction
 MAX_LAG_S = 0.25            # the world this far behind the wall clock: the machine cannot keep up, stop
 TRACK_PERIOD_S = 0.01       # motion-capture samples at 100 Hz
+MAX_TRACK_SAMPLES = 60_000  # a walk's track keeps its last 10 minutes (a service walks for days)
 FEED_PERIOD_S = 0.02        # the live pose file (hal/mocap.py's feed) rewritten at 50 Hz
 AX_FACTORY_SLOPE = 32       # AX compliance slope, factory value (e-manual)
 X_FACTORY_PWM = 885         # X series PWM Limit, factory value (e-manual)
@@ -74,6 +76,7 @@ class PhysicsRobot(VirtualRobot):
     def __init__(self, board, directory, seed: int = 0, terrain: str = "flat", terrain_seeds: int = 1,
                  params=None, world_overrides=(), horn_offsets_rad=None, tracking=None):
         super().__init__(board, directory, seed)
+        import mujoco
         from polypod.boards import load_board
         from polypod.sim.physics import PhysicsSim
         from polypod.sim.terrain import make_terrain
@@ -88,7 +91,6 @@ class PhysicsRobot(VirtualRobot):
         self.pose_file = self.directory / "pose"          # the live feed: `run --hardware --mocap DIR/pose`
         self._fed_s = -math.inf
         m = self.world.model
-        import mujoco
         self._dof = np.array([m.jnt_dofadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, j.name)]
                               for j in board.joints])
         n = len(board.joints)
@@ -113,15 +115,16 @@ class PhysicsRobot(VirtualRobot):
             self.table_changed(s)
             s._advance()
         self._walking = False
-        self._track: list[tuple[float, float, float, float, float]] = []
-        self._joint_track: list[np.ndarray] = []     # each sample's true joint angles (model, rad)
+        self._track: deque = deque(maxlen=MAX_TRACK_SAMPLES)         # (t, x, y, z, yaw) of the walk
+        self._joint_track: deque = deque(maxlen=MAX_TRACK_SAMPLES)   # each sample's true joint angles
         self._walk_unix_s = self._walk_sim_s = 0.0
         self._stop = threading.Event()
         self._thread = None
         self.failure: str | None = None      # why the world stopped (it could not keep up)
         self.failed = threading.Event()
         # what `report()` says: the world's lag behind the wall clock and the time stepping took
-        self._lags_s: list[float] = []
+        self._lags_s: deque = deque(maxlen=30_000)         # the last minute's, at STEP_PERIOD_S
+        self._lag_max_s = 0.0
         self._stepped_sim_s = self._stepping_wall_s = 0.0
         self._busy = 0.0           # share of the wall clock spent stepping, smoothed over ~1 s
 
@@ -162,6 +165,7 @@ class PhysicsRobot(VirtualRobot):
                                       f"{self.real_time_factor():.1f}x real time on this machine): this machine "
                                       "cannot keep up; stop what else runs on it or emulate a smaller board")
                 self._lags_s.append(lag)
+                self._lag_max_s = max(self._lag_max_s, lag)
                 placed = self.step(lag)
                 took = time.monotonic() - now
                 self._stepping_wall_s += took
@@ -178,9 +182,10 @@ class PhysicsRobot(VirtualRobot):
 
     def report(self) -> str:
         """One line on how the world kept up so far."""
-        lags = np.array(self._lags_s[-100_000:] or [0.0]) * 1e3
+        lags = np.array(self._lags_s or [0.0]) * 1e3
         return (f"physics: real-time factor {self.real_time_factor():.1f}, lag behind the wall clock median "
-                f"{np.median(lags):.1f} ms, p99 {np.percentile(lags, 99):.1f} ms, max {lags.max():.1f} ms")
+                f"{np.median(lags):.1f} ms, p99 {np.percentile(lags, 99):.1f} ms (the last minute), max "
+                f"{1e3 * self._lag_max_s:.1f} ms")
 
     def step(self, dt_s: float) -> bool:
         """The world `dt_s` further under the servos' controllers, then what the servos
@@ -263,7 +268,9 @@ class PhysicsRobot(VirtualRobot):
     # ---------------------------------------------------------------- walks
     def _follow_walk(self, torque_on: bool) -> bool:
         if torque_on and not self._walking:
-            self._walking, self._track, self._joint_track, self._walk_unix_s = True, [], [], time.time()
+            self._walking, self._walk_unix_s = True, time.time()
+            self._track.clear()
+            self._joint_track.clear()
             self._walk_sim_s = self._stepped_sim_s
         if self._walking:
             t = self._stepped_sim_s - self._walk_sim_s        # the world's time: the wall clock's, stepped
