@@ -126,7 +126,7 @@ class PhysicsRobot(VirtualRobot):
         self._lags_s: deque = deque(maxlen=30_000)         # the last minute's, at STEP_PERIOD_S
         self._lag_max_s = 0.0
         self._stepped_sim_s = self._stepping_wall_s = 0.0
-        self._busy = 0.0           # share of the wall clock spent stepping, smoothed over ~1 s
+        self._busy = 0.0           # share of the wall clock spent stepping, of the last few steps
 
     # ---------------------------------------------------------------- lifecycle
     def __enter__(self) -> "PhysicsRobot":
@@ -169,8 +169,8 @@ class PhysicsRobot(VirtualRobot):
                 placed = self.step(lag)
                 took = time.monotonic() - now
                 self._stepping_wall_s += took
-                if not placed:
-                    self._busy += min(1.0, lag) * (min(1.0, took / max(lag, 1e-6)) - self._busy)
+                if not placed:     # the last few steps' share of the wall clock they covered
+                    self._busy = 0.5 * self._busy + 0.5 * min(1.0, took / max(lag, 1e-6))
                 last = time.monotonic() if placed else now    # the hands' time is not the world's
         except WorldBehind as e:
             self.failure = str(e)
