@@ -20,11 +20,10 @@ pytest.importorskip("mujoco")
 pytestmark = pytest.mark.slow
 
 TERRAIN, SEED, TRIALS, CYCLES = "rugose:0.17", 1, 2, 2
-# The walks are on the wall clock: short ramps keep them short (the agreement is between
-# two paths walking the same board, any board); the joints' test on flat ground also
-# walks the gait at twice the paper's frequency
-RAMPS = (("ramp_s = 2.0", "ramp_s = 0.5"), ("stop_ramp_s = 1.0", "stop_ramp_s = 0.5"))
-FAST = RAMPS + (("period_s = 6.0", "period_s = 3.0"),)
+# The walks are on the wall clock. The agreement walks the board as it is (short ramps,
+# an abrupt start, made both sides' trials chaotic: speed spreads of 0.15-0.19 BLC); the
+# joints' test on flat ground walks short ramps and the gait at twice the paper's frequency
+FAST = (("ramp_s = 2.0", "ramp_s = 0.5"), ("stop_ramp_s = 1.0", "stop_ramp_s = 0.5"), ("period_s = 6.0", "period_s = 3.0"))
 SWEEP = ["experiment", "av-sweep", "--only", f"terrain={TERRAIN}", "--only", "a_v_deg=20,30",
          "--trials", str(TRIALS), "--cycles", str(CYCLES), "--seed", str(SEED), "--json"]
 # Agreement: the hardware path's mean within this many of the larger of the two sides'
@@ -51,7 +50,7 @@ def virtual(tmp_path_factory):
         if line.startswith("Ctrl-C") or time.monotonic() > t_end:
             break
     assert proc.poll() is None, proc.stderr.read()
-    yield fast_board(d, RAMPS), cli_env
+    yield fast_board(d, ()), cli_env
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=30)
     print(err)
@@ -83,12 +82,11 @@ def hardware_sweep(d, env, *extra, code: str = "", board: str | None = None):
     return json.loads(done.stdout)["rows"], done.stderr
 
 
-@pytest.fixture(scope="module")
-def simulated(virtual):
-    d, env = virtual
-    done = polypod([*SWEEP, "--sim", "physics", "--board", str(d / "fast.toml"), "--workers", "2"], env)
-    assert done.returncode == 0, done.stderr[-3000:]
-    return {r["a_v_deg"]: r for r in json.loads(done.stdout)["rows"]}
+def simulated_sweep(d, env) -> subprocess.Popen:
+    """The same sweep in the physics simulator, started to run beside the robot's walks."""
+    run = "import sys\nfrom polypod.cli import main\nsys.exit(main(sys.argv[1:]))\n"
+    return subprocess.Popen([sys.executable, "-c", run, *SWEEP, "--sim", "physics", "--board", str(d / "fast.toml"),
+                             "--workers", "1"], env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
 def tolerance(sim_row, hw_row, key, floor):
@@ -100,9 +98,13 @@ def agrees(sim_row, hw_row) -> bool:
             and abs(hw_row["gamma_mean"] - sim_row["gamma_mean"]) <= tolerance(sim_row, hw_row, "gamma", FLOOR_GAMMA))
 
 
-def test_the_hardware_path_walks_as_the_simulator_on_the_same_terrains(virtual, simulated):
+def test_the_hardware_path_walks_as_the_simulator_on_the_same_terrains(virtual):
     d, env = virtual
+    sim = simulated_sweep(d, env)               # its CPU while the robot walks on the wall clock
     rows, err = hardware_sweep(d, env)
+    out, sim_err = sim.communicate(timeout=600)
+    assert sim.returncode == 0, sim_err[-3000:]
+    simulated = {r["a_v_deg"]: r for r in json.loads(out)["rows"]}
     for hw in rows:
         sim = simulated[hw["a_v_deg"]]
         print(f"A_v {hw['a_v_deg']}: hardware path {hw['trials']} trials speed {hw['speed_blc_mean']:.3f} +- "

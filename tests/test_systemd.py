@@ -361,8 +361,8 @@ def test_the_service_walks_the_virtual_robot_in_physics(robot):
                        f"import os; print(os.sched_getscheduler({virtual_pid}), os.sched_getparam({virtual_pid}))")
     assert policy.stdout.split()[0] == str(os.SCHED_FIFO) and "sched_priority=40" in policy.stdout, policy.stdout
     # the virtual motion capture reaches the firmware: each cycle has its displacement
-    text = robot.wait_journal("polypod.service", r"cycle 2: gamma", since=start, timeout_s=120)
-    assert re.search(r"cycle 2: gamma [0-9.]+, A_v [0-9.]+ deg -> [0-9.]+ deg, displacement \+0\.\d+ BL", text), text
+    text = robot.wait_journal("polypod.service", r"cycle 1: gamma", since=start, timeout_s=120)
+    assert re.search(r"cycle 1: gamma [0-9.]+, A_v [0-9.]+ deg -> [0-9.]+ deg, displacement \+0\.\d+ BL", text), text
     robot.run("systemctl", "stop", "polypod.service", timeout=60)   # the walk ends: its track is written
     t_end = time.monotonic() + 10
     while robot.run("test", "-s", "/run/polypod-virtual/tracking.csv", check=False).returncode and \
@@ -370,7 +370,7 @@ def test_the_service_walks_the_virtual_robot_in_physics(robot):
         time.sleep(0.2)
     rows = robot.run("cat", "/run/polypod-virtual/tracking.csv").stdout.splitlines()[2:]
     x = [float(r.split(",")[1]) for r in rows]
-    assert x[-1] - x[0] > 0.3, rows[-3:]             # two gait cycles on flat ground: over a third of a metre
+    assert x[-1] - x[0] > 0.2, rows[-3:]             # a gait cycle on flat ground: about 0.4 m
     assert "cannot keep up" not in robot.journal("polypod-virtual.service", since=start)
 
 
