@@ -39,7 +39,7 @@ def _arm(board_name: str, hogs: int) -> tuple[dict, dict]:
                 h.wait()
             emu.send_signal(signal.SIGINT)
             _, err = emu.communicate(timeout=30)
-    m = re.search(r"real-time factor ([\d.]+), .* p99 ([\d.]+) ms, max ([\d.]+) ms", err)
+    m = re.search(r"real-time factor ([\d.]+), .* p99 ([\d.]+) ms .*max ([\d.]+) ms", err)
     world = {"rtf": float(m[1]), "lag_p99": float(m[2]), "lag_max": float(m[3])} if m else {"said": err[-200:]}
     return walk, world
 
