@@ -76,7 +76,6 @@ class PhysicsRobot(VirtualRobot):
     def __init__(self, board, directory, seed: int = 0, terrain: str = "flat", terrain_seeds: int = 1,
                  params=None, world_overrides=(), horn_offsets_rad=None, tracking=None):
         super().__init__(board, directory, seed)
-        import mujoco
         from polypod.boards import load_board
         from polypod.sim.physics import PhysicsSim
         from polypod.sim.terrain import make_terrain
@@ -91,8 +90,8 @@ class PhysicsRobot(VirtualRobot):
         self.pose_file = self.directory / "pose"          # the live feed: `run --hardware --mocap DIR/pose`
         self._fed_s = -math.inf
         m = self.world.model
-        self._dof = np.array([m.jnt_dofadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, j.name)]
-                              for j in board.joints])
+        mj = self.world._mj            # MuJoCo, imported by the simulator (or a one-line error there)
+        self._dof = np.array([m.jnt_dofadr[mj.mj_name2id(m, mj.mjtObj.mjOBJ_JOINT, j.name)] for j in board.joints])
         n = len(board.joints)
         self._kp = m.actuator_gainprm[:, 0].copy()       # the model's servo at its factory gain
         self._tau = m.actuator_forcerange[:, 1].copy()   # and its stall torque
