@@ -360,3 +360,33 @@ def test_a_long_typed_answer_is_not_echoed_whole():
     with pytest.raises(ValueError) as e:
         typed_displacement("z" * 10_000_000, 0.48)
     assert len(str(e.value)) < 200 and "(10000000 characters)" in str(e.value)
+
+
+def test_auto_prompts_without_a_virtual_robot_to_place_itself_stop_saying_so(tmp_path, capsys, monkeypatch):
+    import logging
+    from polypod.lab.trials import OnTheRobot, Stop
+    monkeypatch.setattr(OnTheRobot, "AUTO_WAIT_S", 0.2)
+    robot = OnTheRobot(logging.getLogger("t"), 2, 1, str(tmp_path / "tracking.csv"), auto=True)
+    with pytest.raises(Stop):
+        robot._place(3)
+    assert not (tmp_path / "tracking.place").exists()           # the request is not left behind
+    assert "nobody placed the robot within 0.2 s" in capsys.readouterr().err
+
+
+def test_auto_prompts_wait_for_the_track_of_a_walk_that_began_after_the_trial(tmp_path, monkeypatch):
+    import logging
+    import threading
+    import time as _time
+    from polypod.lab.trials import OnTheRobot
+    track = tmp_path / "tracking.csv"
+    started = _time.time()
+    # the previous walk's track, written after this trial began (its walk ended late)
+    track.write_text(f"time_s,unix_time_s,x_m\n0,{started - 5:.3f},0.0\n1,{started - 4:.3f},0.05\n")
+    robot = OnTheRobot(logging.getLogger("t"), 2, 1, str(track), auto=True)
+
+    def this_walk():
+        _time.sleep(0.3)
+        track.write_text(f"time_s,unix_time_s,x_m\n0,{started + 0.1:.3f},0.0\n9,{started + 9.1:.3f},0.42\n")
+    threading.Thread(target=this_walk).start()
+    metres, how = robot._tracked(started)
+    assert metres == pytest.approx(0.42) and "2 samples over 9.00 s" in how

@@ -37,12 +37,11 @@ FLOOR_BLC, FLOOR_GAMMA = 0.05, 0.05
 
 @pytest.fixture(scope="module")
 def virtual(tmp_path_factory):
-    """`polypod emulate --physics` on the sweep's terrains (the placement after each walk
-    steps through seeds SEED, SEED + 1 as the sweep's trials do), horns off centre and
-    calibrated."""
+    """`polypod emulate --physics` on the sweep's terrain (`--prompts auto` places it on each
+    trial's seed), horns off centre and calibrated."""
     d, cli_env = tmp_path_factory.mktemp("physics-robot"), dict(os.environ)
     proc = subprocess.Popen([sys.executable, "-m", "polypod", "emulate", "--physics", "--terrain", TERRAIN,
-                             "--seed", str(SEED), "--terrain-seeds", str(TRIALS), "--horn-offsets-deg", "10",
+                             "--seed", str(SEED), "--horn-offsets-deg", "10",
                              "--dir", str(d)], env=cli_env, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)
     t_end = time.monotonic() + 60
@@ -82,11 +81,6 @@ def hardware_sweep(d, env, *extra, code: str = "", board: str | None = None):
     return json.loads(done.stdout)["rows"], done.stderr
 
 
-def simulated_sweep(d, env) -> subprocess.Popen:
-    """The same sweep in the physics simulator, started to run beside the robot's walks."""
-    run = "import sys\nfrom polypod.cli import main\nsys.exit(main(sys.argv[1:]))\n"
-    return subprocess.Popen([sys.executable, "-c", run, *SWEEP, "--sim", "physics", "--board", str(d / "fast.toml"),
-                             "--workers", "1"], env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
 def tolerance(sim_row, hw_row, key, floor):
@@ -100,11 +94,10 @@ def agrees(sim_row, hw_row) -> bool:
 
 def test_the_hardware_path_walks_as_the_simulator_on_the_same_terrains(virtual):
     d, env = virtual
-    sim = simulated_sweep(d, env)               # its CPU while the robot walks on the wall clock
+    done = polypod([*SWEEP, "--sim", "physics", "--board", str(d / "fast.toml"), "--workers", "2"], env)
+    assert done.returncode == 0, done.stderr[-3000:]
+    simulated = {r["a_v_deg"]: r for r in json.loads(done.stdout)["rows"]}
     rows, err = hardware_sweep(d, env)
-    out, sim_err = sim.communicate(timeout=600)
-    assert sim.returncode == 0, sim_err[-3000:]
-    simulated = {r["a_v_deg"]: r for r in json.loads(out)["rows"]}
     for hw in rows:
         sim = simulated[hw["a_v_deg"]]
         print(f"A_v {hw['a_v_deg']}: hardware path {hw['trials']} trials speed {hw['speed_blc_mean']:.3f} +- "

@@ -118,7 +118,7 @@ def test_a_walk_is_tracked_and_the_robot_put_back_at_the_start(robot):
         s.write(s.t.TORQUE_ENABLE, b"\x00")
     robot.step(STEP_S)                               # the walk ends: its track written, the robot placed
     lines = robot.tracking.read_text().splitlines()
-    assert lines[0].startswith("# polypod emulate --physics") and lines[1] == "time_s,x_m,y_m,z_m,yaw_deg"
+    assert lines[0].startswith("# polypod emulate --physics") and lines[1] == "time_s,unix_time_s,x_m,y_m,z_m,yaw_deg"
     assert len(lines) - 2 >= 20                      # 0.3 s at 100 Hz
     assert robot.placements == 1
     assert robot.pose()[0] == pytest.approx(x0, abs=0.005)
@@ -141,3 +141,22 @@ def test_a_machine_that_cannot_step_the_world_in_real_time_is_refused(robot):
     thread.join(2)
     assert "this machine cannot keep up" in robot.failure and "behind the wall clock" in robot.failure
     assert robot.real_time_factor() < 1.0
+
+
+def test_a_placement_asked_for_puts_the_robot_on_that_seeds_terrain(tmp_path):
+    r = PhysicsRobot(boards.load_board("centipede12"), tmp_path, seed=1, terrain="rugose:0.17")
+    try:
+        heights = lambda: r.world.terrain.heights_m(0.0, 0.3, 0.0, 0.3)[0].tolist()   # noqa: E731
+        on_seed_1 = heights()
+        r.place_request.write_text("seed 2\n")
+        walk(r, 0.1)
+        assert not r.place_request.exists() and r.terrain_seed == 2 and r.placements == 1
+        assert heights() != on_seed_1
+        r.place_request.write_text("seed 1\n")
+        walk(r, 0.1)
+        assert heights() == on_seed_1                  # the same seed, the same ground
+        r.place_request.write_text("anything else\n")
+        walk(r, 0.1)
+        assert not r.place_request.exists() and r.placements == 2    # answered, not a placement
+    finally:
+        r.emulator.__exit__(None, None, None)

@@ -41,11 +41,8 @@ def register(sub) -> None:
     p.add_argument("--terrain", default="flat", metavar="SPEC",
                    help="with --physics: the ground, as `polypod run --terrain` takes it (default flat)")
     p.add_argument("--seed", type=number(0, 2**31, integer=True), default=0,
-                   help="with --physics: the terrain's seed (and the toe chips' noise; default 0)")
-    p.add_argument("--terrain-seeds", type=number(1, 10_000, integer=True), default=1, metavar="N",
-                   help="with --physics: after each walk the robot is put back at the start on the terrain of the "
-                        "next of seeds SEED..SEED+N-1 in turn (as trial j of `experiment --trials N` walks seed + j; "
-                        "default 1: always the same)")
+                   help="with --physics: the terrain's seed until `experiment --prompts auto` asks for its trial's "
+                        "(and the toe chips' noise; default 0)")
     p.add_argument("--horn-offsets-deg", type=number(0, 30), default=0.0, metavar="D",
                    help="with --physics: every servo horn seated off its centre by a draw within +-D deg (seeded "
                         "by --seed), as on a robot before `calibrate zero`; the calibration written holds them")
@@ -70,7 +67,6 @@ def emulate(args) -> int:
     board = load(args)
     if args.physics is None:
         given = [o for o, v, default in (("--terrain", args.terrain, "flat"), ("--seed", args.seed, 0),
-                                          ("--terrain-seeds", args.terrain_seeds, 1),
                                           ("--horn-offsets-deg", args.horn_offsets_deg, 0.0),
                                           ("--world-set", args.world_set, []), ("--tracking", args.tracking, None),
                                           ("--hidden-robot", args.hidden_robot, None))
@@ -151,7 +147,7 @@ def _physics_robot(args, board):
                          "# polypod emulate --hidden-robot: the virtual robot's physical parameters (PhysicsParams\n"
                          "# fields), drawn from the design space; compare with what identify recovers\n" +
                          "".join(f"{k} = {v!r}\n" for k, v in sorted(hidden.items())))
-        return PhysicsRobot(board, directory, args.seed, args.terrain, args.terrain_seeds, params,
+        return PhysicsRobot(board, directory, args.seed, args.terrain, params,
                             tuple(args.world_set), offsets, args.tracking)
     return make
 

@@ -26,10 +26,13 @@ The calibration file the emulator writes holds them, as `calibrate zero` would f
 Motion capture: every FEED_PERIOD_S the head's pose goes to DIR/pose, the live feed
 `run --hardware --mocap DIR/pose` reads (hal/mocap.py). A walk is the span from the
 first servo's torque on to the last one's torque off; when it ends, its true body pose
-(its last 10 minutes, for a longer walk) goes to the tracking file (time_s, x_m, y_m,
-z_m, yaw_deg; as `experiment --hardware --tracking` reads) and the robot is put back at the start, straight, on the next of
-`terrain_seeds` terrains (seed, seed + 1, ...; as trial j of an experiment walks seed
-+ j): the operator's hands between trials.
+(its last 10 minutes, for a longer walk) goes to the tracking file (time_s,
+unix_time_s, x_m, y_m, z_m, yaw_deg; as `experiment --hardware --tracking` reads) and
+the robot is put back at the start, straight: the operator's hands between trials.
+`experiment --prompts auto` asks for a placement before each walk on its trial's
+terrain seed (the file `place_request` names, "seed N", taken away once the robot
+stands there), so each trial, and each attempt at it, walks the ground that a
+simulator's trial of that seed walks.
 """
 from __future__ import annotations
 
@@ -57,8 +60,14 @@ MAX_LAG_S = 0.25            # the world this far behind the wall clock: the mach
 TRACK_PERIOD_S = 0.01       # motion-capture samples at 100 Hz
 MAX_TRACK_SAMPLES = 60_000  # a walk's track keeps its last 10 minutes (a service walks for days)
 FEED_PERIOD_S = 0.02        # the live pose file (hal/mocap.py's feed) rewritten at 50 Hz
+ASK_PERIOD_S = 0.05         # how often it looks for a placement request
 AX_FACTORY_SLOPE = 32       # AX compliance slope, factory value (e-manual)
 X_FACTORY_PWM = 885         # X series PWM Limit, factory value (e-manual)
+
+
+def place_request(tracking) -> Path:
+    """Where `experiment --prompts auto` asks for a placement: beside the tracking file."""
+    return Path(tracking).with_suffix(".place")
 
 
 class WorldBehind(RuntimeError):
@@ -67,19 +76,19 @@ class WorldBehind(RuntimeError):
 
 class PhysicsRobot(VirtualRobot):
     """`VirtualRobot` whose servos and toes are the MuJoCo model's. `terrain`: a terrain
-    spec as `polypod run --terrain` takes; `seed`: its first seed (and the toe chips'
-    noise); `terrain_seeds`: how many terrains the placements cycle through; `params`:
+    spec as `polypod run --terrain` takes; `seed`: its seed until a placement asks for
+    another (and the toe chips' noise); `params`:
     the model's PhysicsParams; `world_overrides`: board overrides that change the
     world's robot only (a robot unlike its board: `KEY=VALUE` strings);
     `horn_offsets_rad`: {joint name: true horn offset}; `tracking`: the tracking file."""
 
-    def __init__(self, board, directory, seed: int = 0, terrain: str = "flat", terrain_seeds: int = 1,
-                 params=None, world_overrides=(), horn_offsets_rad=None, tracking=None):
+    def __init__(self, board, directory, seed: int = 0, terrain: str = "flat", params=None, world_overrides=(),
+                 horn_offsets_rad=None, tracking=None):
         super().__init__(board, directory, seed)
         from polypod.boards import load_board
         from polypod.sim.physics import PhysicsSim
         from polypod.sim.terrain import make_terrain
-        self.terrain_spec, self.first_seed, self.terrain_seeds = terrain, int(seed), max(1, int(terrain_seeds))
+        self.terrain_spec, self.terrain_seed = terrain, int(seed)
         body = load_board(board.path, tuple(world_overrides)) if world_overrides else board
         self.world = PhysicsSim(body, make_terrain(terrain, seed), seed, params=params)
         self._make_terrain = make_terrain
@@ -88,6 +97,8 @@ class PhysicsRobot(VirtualRobot):
         self.horn_offsets_rad = {j.name: 0.0 for j in board.joints} | dict(horn_offsets_rad or {})
         self.tracking = Path(tracking) if tracking else self.directory / "tracking.csv"
         self.pose_file = self.directory / "pose"          # the live feed: `run --hardware --mocap DIR/pose`
+        self.place_request = place_request(self.tracking)
+        self._asked_s = 0.0
         self._fed_s = -math.inf
         m = self.world.model
         mj = self.world._mj            # MuJoCo, imported by the simulator (or a one-line error there)
@@ -213,7 +224,7 @@ class PhysicsRobot(VirtualRobot):
         if self._stepped_sim_s - self._fed_s >= FEED_PERIOD_S:
             self._fed_s = self._stepped_sim_s
             self._feed()
-        return self._follow_walk(bool(on.any()))
+        return self._follow_walk(bool(on.any())) or self._asked_to_place()
 
     def _feed(self) -> None:
         """The head's pose now, as a motion-capture feed line, renamed into place whole."""
@@ -300,8 +311,10 @@ class PhysicsRobot(VirtualRobot):
 
     def _write_track(self) -> None:
         began = f"the walk that began at Unix time {self._walk_unix_s:.3f} ({self.terrain_now})"
-        lines = [f"# polypod emulate --physics: the true body pose of {began}\n", "time_s,x_m,y_m,z_m,yaw_deg\n"]
-        lines += [f"{t:.3f},{x:.5f},{y:.5f},{z:.5f},{yaw:.2f}\n" for t, x, y, z, yaw in self._track]
+        lines = [f"# polypod emulate --physics: the true body pose of {began}\n",
+                 "time_s,unix_time_s,x_m,y_m,z_m,yaw_deg\n"]
+        lines += [f"{t:.3f},{self._walk_unix_s + t:.3f},{x:.5f},{y:.5f},{z:.5f},{yaw:.2f}\n"
+                  for t, x, y, z, yaw in self._track]
         names = ",".join(f"{j.name}_deg" for j in self.board.joints)
         joints = [f"# polypod emulate --physics: each joint's true angle (the model's, degrees) in {began}\n",
                   f"time_s,{names}\n"]
@@ -312,14 +325,29 @@ class PhysicsRobot(VirtualRobot):
             tmp.write_text("".join(text), encoding="utf-8")
             os.replace(tmp, path)
 
-    def place(self) -> None:
+    def _asked_to_place(self) -> bool:
+        """A placement asked for (`experiment --prompts auto`) while no walk goes on:
+        done on the seed it names, and the request taken away. True if placed."""
+        if self._walking or self._stepped_sim_s - self._asked_s < ASK_PERIOD_S:
+            return False
+        self._asked_s = self._stepped_sim_s
+        try:
+            words = self.place_request.read_text(encoding="ascii").split()
+        except (OSError, UnicodeDecodeError):
+            return False
+        if len(words) == 2 and words[0] == "seed" and words[1].isdigit():
+            self.place(int(words[1]))
+        self.place_request.unlink(missing_ok=True)     # done, or not a request: either way, answered
+        return True
+
+    def place(self, seed: int | None = None) -> None:
         """What the hands do between walks: the robot back at the start, straight (held
-        so while it settles), on the next terrain of the cycle; a servo that shut down on
-        a hardware error power-cycled."""
+        so while it settles), on the terrain of `seed` (None: the same as before); a
+        servo that shut down on a hardware error power-cycled."""
         self.placements += 1
-        seed = self.first_seed + self.placements % self.terrain_seeds
-        self.world.terrain = self._make_terrain(self.terrain_spec, seed)
-        self.terrain_now = f"terrain {self.terrain_spec}, seed {seed}"
+        self.terrain_seed = self.terrain_seed if seed is None else seed
+        self.world.terrain = self._make_terrain(self.terrain_spec, self.terrain_seed)
+        self.terrain_now = f"terrain {self.terrain_spec}, seed {self.terrain_seed}"
         m = self.world.model
         m.actuator_gainprm[:, 0], m.actuator_biasprm[:, 1] = self._kp, -self._kp
         m.actuator_forcerange[:, 0], m.actuator_forcerange[:, 1] = -self._tau, self._tau

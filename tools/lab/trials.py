@@ -257,12 +257,14 @@ class OnTheRobot:
     that faults is not recorded and asked for again. Ctrl-C at any moment is a
     KeyboardInterrupt (the robot stopped safely first when it was walking).
 
-    `auto`: nobody at the keyboard (a virtual robot that places itself and a tracking
-    file written by its motion capture): every prompt is answered with Enter, the
-    displacement waits up to AUTO_TRACKING_WAIT_S for a tracking file written after the
-    walk, and a trial that faults AUTO_ATTEMPTS times is skipped (left to do)."""
+    `auto`: nobody at the keyboard, a virtual robot instead (`polypod emulate --physics`):
+    every prompt is answered with Enter; before each walk the robot is asked to place
+    itself at the start of the trial's terrain (`place_request`: "seed N" written beside
+    the tracking file, which the robot takes away once placed); the displacement waits
+    up to AUTO_WAIT_S for the track of a walk that began after the trial did; a trial
+    that faults AUTO_ATTEMPTS times is skipped (left to do)."""
 
-    AUTO_TRACKING_WAIT_S = 10.0
+    AUTO_WAIT_S = 10.0
     AUTO_ATTEMPTS = 2
 
     def __init__(self, log, trials_per_condition: int, first_seed: int, tracking: str | None = None,
@@ -329,6 +331,8 @@ class OnTheRobot:
             _say(f"  {_shown(answer)}: press Enter or type one of {', '.join(allowed)}")
 
     def _trial(self, t: Trial, number: int) -> Outcome | None:
+        if self.auto:
+            self._place(t.seed)
         board, result, walk_s, started = walk_on_robot(t, self.log)
         if result.exit_code != 0 or not result.completed:
             _say(f"  trial {number} stopped: {result.stop_reason}; not recorded")
@@ -364,19 +368,50 @@ class OnTheRobot:
                 _say(f"  {e}")
 
 
+    def _place(self, seed: int) -> None:
+        """Ask the virtual robot to stand at the start of the trial's terrain; wait till it has."""
+        from polypod.emulators.physics_robot import place_request
+        request = place_request(self.tracking)
+        tmp = request.with_name(f".{request.name}.{os.getpid()}.tmp")
+        tmp.write_text(f"seed {seed}\n", encoding="ascii")
+        os.replace(tmp, request)
+        give_up = time.monotonic() + self.AUTO_WAIT_S
+        while request.exists():
+            if time.monotonic() > give_up:
+                request.unlink(missing_ok=True)
+                _say(f"  nobody placed the robot within {self.AUTO_WAIT_S:g} s (--prompts auto is for the virtual "
+                     f"robot of `polypod emulate --physics`, which takes {request}): stopping")
+                raise Stop
+            time.sleep(0.02)
+
     def _tracked(self, started_unix_s: float) -> tuple[float, str]:
-        """The tracking file's displacement once it is written for this trial (auto prompts)."""
-        give_up = time.monotonic() + self.AUTO_TRACKING_WAIT_S
+        """The tracking file's displacement once it holds a walk that began after this
+        trial did (auto prompts: the previous walk's track may still be written now)."""
+        give_up = time.monotonic() + self.AUTO_WAIT_S
         while True:
             try:
-                return track_displacement(self.tracking, started_unix_s)
+                if _track_began_unix_s(self.tracking) >= started_unix_s:
+                    return track_displacement(self.tracking, started_unix_s)
+                why = f"tracking file {self.tracking} holds an earlier walk"
             except ValueError as e:
-                if time.monotonic() > give_up:
-                    _say(f"  {e}")
-                    _say(f"  no track of this trial within {self.AUTO_TRACKING_WAIT_S:g} s: stopping; this trial "
-                         "is not recorded")
-                    raise Stop from None
+                why = str(e)
+            if time.monotonic() > give_up:
+                _say(f"  {why}")
+                _say(f"  no track of this trial within {self.AUTO_WAIT_S:g} s: stopping; this trial is not recorded")
+                raise Stop from None
             time.sleep(0.1)
+
+
+def _track_began_unix_s(path) -> float:
+    """The Unix time the track's walk began: its first row's `unix_time_s` (the virtual
+    robot's motion capture writes it); -inf where there is none to read."""
+    import csv
+    try:
+        with open(path, newline="", encoding="utf-8") as f:
+            row = next(csv.DictReader(line for line in f if not line.lstrip().startswith("#")), None)
+        return float(row["unix_time_s"]) if row and row.get("unix_time_s") else -math.inf
+    except (OSError, ValueError, UnicodeDecodeError, csv.Error):
+        return -math.inf
 
 
 def _cycles(n: float) -> str:
