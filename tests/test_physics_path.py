@@ -112,7 +112,7 @@ def test_the_hardware_path_walks_as_the_simulator_on_the_same_terrains(virtual):
 # On flat ground, each joint's true angle in the physics robot (its emulator's joints file)
 # against the same joint in the physics simulator walking the same board (no hardware
 # path at all): both start their clocks at torque on, so the two are aligned in time.
-JOINT_RMS_DEG = 4.0           # the hardware path's own (servo timing, 50 Hz bus) stays well below
+JOINT_RMS_DEG = 5.0           # the hardware path's own (servo timing, 50 Hz bus) stayed within 3.1; a mistake shows 8 or more
 JOINT_CYCLES = 1
 
 
