@@ -265,7 +265,7 @@ class OnTheRobot:
     that faults AUTO_ATTEMPTS times is skipped (left to do)."""
 
     AUTO_WAIT_S = 10.0
-    AUTO_ATTEMPTS = 2
+    AUTO_ATTEMPTS = 3    # a walk on rough ground jams now and then: three tries before it is left to do
 
     def __init__(self, log, trials_per_condition: int, first_seed: int, tracking: str | None = None,
                  auto: bool = False):
