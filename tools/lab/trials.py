@@ -390,8 +390,9 @@ class OnTheRobot:
         give_up = time.monotonic() + self.AUTO_WAIT_S
         while True:
             try:
+                found = track_displacement(self.tracking, started_unix_s)     # checks the file first
                 if _track_began_unix_s(self.tracking) >= started_unix_s:
-                    return track_displacement(self.tracking, started_unix_s)
+                    return found
                 why = f"tracking file {self.tracking} holds an earlier walk"
             except ValueError as e:
                 why = str(e)
