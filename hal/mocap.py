@@ -51,15 +51,14 @@ class PoseFeed:
         if now - self._read_at >= READ_PERIOD_S:
             self._read_at = now
             self._pose = self._read()
-        fresh = self._pose is not None and self._wall() - self._pose[0] <= STALE_S
-        if self._lost is not (not fresh):
-            if not fresh:
-                self._said(f"motion capture: no fresh pose in {self.path} (missing, older than {STALE_S:g} s or "
-                           "not `unix_time_s x_m y_m z_m qw qx qy qz`): walking on without it")
-            elif self._lost:
-                self._said(f"motion capture: poses from {self.path} again")
-            self._lost = not fresh
-        return self._pose[1] if fresh else None
+        lost = self._pose is None or self._wall() - self._pose[0] > STALE_S
+        if lost and self._lost is not True:
+            self._said(f"motion capture: no fresh pose in {self.path} (missing, older than {STALE_S:g} s or "
+                       "not `unix_time_s x_m y_m z_m qw qx qy qz`): walking on without it")
+        elif not lost and self._lost:
+            self._said(f"motion capture: poses from {self.path} again")
+        self._lost = lost
+        return None if lost else self._pose[1]
 
     def _read(self):
         try:

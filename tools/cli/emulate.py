@@ -133,6 +133,9 @@ def _physics_robot(args, board):
     hidden = _hidden_robot(args.hidden_robot) if args.hidden_robot is not None else {}
     params = replace(DEFAULT, **{**hidden, **changes})
     make_terrain(args.terrain, args.seed)               # a bad spec says so now
+    if args.tracking:                                   # and so does a tracking file that cannot be one
+        from polypod.boards.files import check_output
+        check_output(args.tracking, "--tracking")
     load_board(board.path, tuple(args.world_set))       # and so does a bad --world-set
     draw = random.Random(args.seed)
     offsets = {j.name: math.radians(draw.uniform(-args.horn_offsets_deg, args.horn_offsets_deg))

@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import math
 import os
+import sys
 import threading
 from collections import deque
 import time
@@ -91,7 +92,6 @@ class PhysicsRobot(VirtualRobot):
         self.terrain_spec, self.terrain_seed = terrain, int(seed)
         body = load_board(board.path, tuple(world_overrides)) if world_overrides else board
         self.world = PhysicsSim(body, make_terrain(terrain, seed), seed, params=params)
-        self._make_terrain = make_terrain
         self.placements = 0
         self.terrain_now = f"terrain {terrain}, seed {seed}"
         self.horn_offsets_rad = {j.name: 0.0 for j in board.joints} | dict(horn_offsets_rad or {})
@@ -128,6 +128,7 @@ class PhysicsRobot(VirtualRobot):
         self._track: deque = deque(maxlen=MAX_TRACK_SAMPLES)         # (t, x, y, z, yaw) of the walk
         self._joint_track: deque = deque(maxlen=MAX_TRACK_SAMPLES)   # each sample's true joint angles
         self._walk_unix_s = self._walk_sim_s = 0.0
+        self._unwritable: set = set()
         self._stop = threading.Event()
         self._thread = None
         self.failure: str | None = None      # why the world stopped (it could not keep up)
@@ -227,11 +228,22 @@ class PhysicsRobot(VirtualRobot):
         return self._follow_walk(bool(on.any())) or self._asked_to_place()
 
     def _feed(self) -> None:
-        """The head's pose now, as a motion-capture feed line, renamed into place whole."""
+        """The head's pose now, as a motion-capture feed line, renamed into place whole (at
+        50 Hz: no fsync, a feed line is stale in half a second anyway)."""
         line = f"{time.time():.4f} " + " ".join(f"{v:.5f}" for v in self.world.head_pose()) + "\n"
         tmp = self.pose_file.with_name(f".{self.pose_file.name}.tmp")
-        tmp.write_text(line, encoding="ascii")
-        os.replace(tmp, self.pose_file)
+        try:
+            tmp.write_text(line, encoding="ascii")
+            os.replace(tmp, self.pose_file)
+        except OSError as e:
+            self._cannot_write(self.pose_file, e)
+
+    def _cannot_write(self, path, error) -> None:
+        """A file of the robot's own that cannot be written: said once; the world steps on."""
+        if path not in self._unwritable:
+            self._unwritable.add(path)
+            print(f"polypod emulate: {path}: cannot write it ({getattr(error, 'strerror', None) or error}); the "
+                  "robot walks on without it", file=sys.stderr, flush=True)
 
     def _snapshot(self) -> None:
         """What the servos and toes read until the next step (arrays replaced whole)."""
@@ -320,10 +332,12 @@ class PhysicsRobot(VirtualRobot):
                   f"time_s,{names}\n"]
         joints += [f"{t[0]:.3f}," + ",".join(f"{math.degrees(v):.2f}" for v in q) + "\n"
                    for t, q in zip(self._track, self._joint_track)]
+        from polypod.boards.files import write_atomic
         for path, text in ((self.joints_file, joints), (self.tracking, lines)):    # the track last: it says done
-            tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-            tmp.write_text("".join(text), encoding="utf-8")
-            os.replace(tmp, path)
+            try:
+                write_atomic(path, "".join(text))
+            except (OSError, ValueError) as e:
+                self._cannot_write(path, e)
 
     def _asked_to_place(self) -> bool:
         """A placement asked for (`experiment --prompts auto`) while no walk goes on:
@@ -346,7 +360,8 @@ class PhysicsRobot(VirtualRobot):
         servo that shut down on a hardware error power-cycled."""
         self.placements += 1
         self.terrain_seed = self.terrain_seed if seed is None else seed
-        self.world.terrain = self._make_terrain(self.terrain_spec, self.terrain_seed)
+        from polypod.sim.terrain import make_terrain
+        self.world.terrain = make_terrain(self.terrain_spec, self.terrain_seed)
         self.terrain_now = f"terrain {self.terrain_spec}, seed {self.terrain_seed}"
         m = self.world.model
         m.actuator_gainprm[:, 0], m.actuator_biasprm[:, 1] = self._kp, -self._kp

@@ -370,11 +370,10 @@ class OnTheRobot:
 
     def _place(self, seed: int) -> None:
         """Ask the virtual robot to stand at the start of the trial's terrain; wait till it has."""
+        from polypod.boards.files import write_atomic
         from polypod.emulators.physics_robot import place_request
         request = place_request(self.tracking)
-        tmp = request.with_name(f".{request.name}.{os.getpid()}.tmp")
-        tmp.write_text(f"seed {seed}\n", encoding="ascii")
-        os.replace(tmp, request)
+        write_atomic(request, f"seed {seed}\n")
         give_up = time.monotonic() + self.AUTO_WAIT_S
         while request.exists():
             if time.monotonic() > give_up:
