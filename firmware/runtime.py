@@ -218,21 +218,27 @@ class Firmware:
             self.log.warning("no present angle for %s: ramping from the first gait pose", ", ".join(missing))
         return [fallback[k] if p is None else p for k, p in enumerate(pose)]
 
-    def _ramp(self, start: list[float], end: list[float], duration_s: float, stoppable: bool = False) -> None:
-        """Smooth move from `start` to `end`; a stoppable ramp (the ramp-in) ends at a stop request."""
+    def _ramp(self, start: list[float], end: list[float], duration_s: float, ramp_in: bool = False) -> None:
+        """Smooth move from `start` to `end`; the ramp-in ends at a stop request. A recording
+        has its ticks: the ramp-in's up to one tick before gait time 0, the stop's after the
+        last tick recorded."""
         steps = max(1, math.ceil(duration_s / self.dt))
+        rec = self.hooks.recorder
         for i in range(1, steps + 1):
-            if stoppable and self._stop_reason:
+            if ramp_in and self._stop_reason:
                 return
             s = smoothstep(i / steps)
-            self._send([a + (b - a) * s for a, b in zip(start, end)])
+            goals = [a + (b - a) * s for a, b in zip(start, end)]
+            self._send(goals)
+            if rec is not None:
+                rec.ramp(goals, self.loop, self.hal.head_pose(), (i - steps - 1) * self.dt if ramp_in else None)
             self.loop.wait()
 
     def _ramp_in(self) -> None:
         a0 = self.controller.initial_rad()
         first, _ = self.gait.targets(0.0, a0)
         start = self._present_pose(first)
-        self._ramp(start, first, self.board.loop.ramp_s, stoppable=True)
+        self._ramp(start, first, self.board.loop.ramp_s, ramp_in=True)
 
     def _walk(self, cycles: float | None, result: RunResult) -> None:
         """Tick until `cycles` gait cycles closed (None: until stopped) or a stop request."""
@@ -310,7 +316,7 @@ class Firmware:
             hooks.probe(t_g, w.stance, reading, w.goals)
         if hooks.recorder is not None:
             hooks.recorder.tick(t_g, now_s, w.goals, self.latest, w.stance, reading, a_applied, w.blend.target_rad,
-                                self.loop, hal.head_pose())
+                                self.loop, hal.head_pose(), hal.health)
         w.cyc.add(reading.counts, w.blend.target_rad, a_applied)
         w.win_sum, w.win_n = w.win_sum + a_applied, w.win_n + 1
         try:
@@ -462,9 +468,9 @@ class Hooks:
     # probe(t_s, stance, reading, goals): every walking tick, after the goals are computed
     # and before they are written
     probe: Callable | None = None
-    # recorder.tick(t_s, now_s, goals, latest, stance, reading, a_v, a_v_target, loop, pose): every
-    # walking tick (`run --record`, tools/record.py); raises TelemetryError when its file
-    # cannot be written (a safe stop)
+    # recorder.tick(t_s, now_s, goals, latest, stance, reading, a_v, a_v_target, loop, pose, health):
+    # every walking tick (`run --record`, tools/record.py); raises TelemetryError when its file
+    # cannot be written (a safe stop); recorder.ramp(goals, loop, pose, t_s): every ramp tick
     recorder: object | None = None
     # False only in simulated experiments: a joint jammed against a block is counted (event
     # "stall") and the walk goes on, as the paper's robot walked on

@@ -498,7 +498,7 @@ class DynamixelJoints:
     # ---------------------------------------------------------- telemetry
     def health(self) -> dict:
         return {
-            "servos": {s.name: {"voltage_v": s.voltage_v, "temperature_c": s.temperature_c,
+            "servos": {s.name: {"id": s.id, "voltage_v": s.voltage_v, "temperature_c": s.temperature_c,
                                 "errors": list(s.errors), "error_bits": s.hw_bits, "dropped_replies": s.dropped}
                        for s in self.servos},
             "counters": dict(self.counters),

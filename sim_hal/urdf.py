@@ -16,7 +16,9 @@ say is left out: the cable that lets leg_lift_i pull the left leg up (positive) 
 right (negative), the rubber bands, contact and friction; the physics simulator has
 them. So a publisher of joint states gives, besides the board's joints, lift_Li =
 max(0, leg_lift_i) and lift_Ri = max(0, -leg_lift_i) (the cable holds a leg at least
-as high as the drum; an unloaded leg rests on its stop) and every knee 0.
+as high as the drum; an unloaded leg rests on its stop) and every knee 0. Each leg
+ends in `toe_Si`, a frame without mass fixed at the centre of the toe sphere, where its
+contact electrode is: the URDF's only fixed joints, so a recording's /tf_static.
 
 Inertias are the MJCF geoms' as MuJoCo computes them (uniform solids: box, capsule,
 sphere), so both models weigh alike body by body. Text only: no URDF library needed.
@@ -165,6 +167,9 @@ def build_urdf(board, p: PhysicsParams = DEFAULT) -> str:
                    f'<origin xyz="{nums(*lg.toe)}" rpy="0 0 0"/>')
             links.append(_link(f"lower_{leg}", _inertial(*lower),
                                [(*_cylinder_along(zero, lg.toe, r), "leg"), (*toe, "toe")]))
+            links.append(f'  <link name="toe_{leg}"/>\n')
+            js.append(f'  <joint name="toe_{leg}" type="fixed"><parent link="lower_{leg}"/>'
+                      f'<child link="toe_{leg}"/><origin xyz="{nums(*lg.toe)}" rpy="0 0 0"/></joint>\n')
     materials = ('  <material name="shell"><color rgba="0.75 0.75 0.72 1"/></material>\n'
                  '  <material name="leg"><color rgba="0.25 0.25 0.28 1"/></material>\n'
                  '  <material name="toe"><color rgba="0.9 0.45 0.1 1"/></material>\n')

@@ -2,8 +2,12 @@
 `polypod live --foxglove` serves the run over the Foxglove WebSocket protocol, and a
 WebSocket client (the `websockets` package, speaking the protocol as Foxglove does)
 subscribes and receives the channels of an MCAP recording, decoded with a ROS 1 decoder
-that is not ours; the cycle records it gets are the run's telemetry lines."""
+that is not ours; the cycle records it gets are the run's telemetry lines. Then the
+official ws-protocol client (Node.js, tests/foxglove_client, `npm ci` by tools/test.sh),
+which offers the protocol's published name foxglove.websocket.v1, subscribes and decodes
+with the Foxglove app's own ROS 1 libraries."""
 import json
+import os
 import signal
 import socket
 import struct
@@ -20,10 +24,12 @@ from polypod.firmware.telemetry import read_telemetry
 SUBPROTOCOL = "foxglove.sdk.v1"          # the protocol's name as foxglove-sdk's server speaks it
 MESSAGE_DATA = 0x01                      # binary opcode: subscription id (u32), log time (u64), payload
 TOPICS = {"/joints": ("polypod/Joints", "ros1"), "/contacts": ("polypod/Contacts", "ros1"),
-          "/loop": ("polypod/Loop", "ros1"), "/joint_states": ("foxglove_msgs/JointStates", "ros1"),
+          "/loop": ("polypod/Loop", "ros1"), "/joint_states": ("sensor_msgs/JointState", "ros1"),
           "/robot_description": ("std_msgs/String", "ros1"), "/tf": ("tf2_msgs/TFMessage", "ros1"),
+          "/tf_static": ("tf2_msgs/TFMessage", "ros1"), "/diagnostics": ("diagnostic_msgs/DiagnosticArray", "ros1"),
           "/cycle": ("polypod.Cycle", "json"),
           "/log": ("foxglove.Log", "json")}
+OFFICIAL_CLIENT = os.path.join(os.path.dirname(__file__), "foxglove_client")
 
 
 def free_port() -> int:
@@ -88,6 +94,11 @@ def test_a_foxglove_client_subscribes_and_receives_the_run(tmp_path, cli_env, bo
                 if isinstance(msg, bytes) and msg[0] == MESSAGE_DATA:
                     sub, _ = struct.unpack_from("<IQ", msg, 1)
                     got[wanted[sub]].append(decoder(channels[wanted[sub]])(msg[13:]))
+        assert os.path.isdir(os.path.join(OFFICIAL_CLIENT, "node_modules")), \
+            f"the official Foxglove client is not installed: npm ci --prefix {OFFICIAL_CLIENT}"
+        official = subprocess.run(["node", os.path.join(OFFICIAL_CLIENT, "client.mjs"), f"ws://127.0.0.1:{port}", "1",
+                                   "/joint_states", "/tf", "/tf_static", "/cycle"],
+                                  capture_output=True, text=True, timeout=150)
     finally:
         stop(run, signal.SIGINT)
         out = stop(live)
@@ -106,10 +117,26 @@ def test_a_foxglove_client_subscribes_and_receives_the_run(tmp_path, cli_env, bo
     urdf = ET.fromstring(got["/robot_description"][0].data)
     assert urdf.get("name") == "polypod_centipede12"
     moving = sorted(j.get("name") for j in urdf.iter("joint") if j.get("type") != "fixed")
-    assert got["/joint_states"] and all(sorted(j.name for j in m.joints) == moving for m in got["/joint_states"])
+    assert got["/joint_states"] and all(sorted(m.name) == moving for m in got["/joint_states"])
     # and where the robot is: world -> head, from the simulator's pose in the live state
     assert got["/tf"] and {(m.transforms[0].header.frame_id, m.transforms[0].child_frame_id)
                            for m in got["/tf"]} == {("world", "head")}
+
+    # the official client, offering foxglove.websocket.v1 only, got what it asked for, decoded
+    assert official.returncode == 0, official.stderr
+    assert "open: foxglove.websocket.v1" in official.stderr
+    seen = [json.loads(line) for line in official.stdout.splitlines()]
+    by_topic = {}
+    for m in seen:
+        by_topic.setdefault(m["topic"], []).append(m["message"])
+    assert {m["topic"]: m["schemaName"] for m in seen} == {
+        "/joint_states": "sensor_msgs/JointState", "/tf": "tf2_msgs/TFMessage", "/tf_static": "tf2_msgs/TFMessage",
+        "/cycle": "polypod.Cycle"}
+    assert all(sorted(m["name"]) == moving and len(m["position"]) == len(moving) for m in by_topic["/joint_states"])
+    assert by_topic["/tf"][0]["transforms"][0]["child_frame_id"] == "head"
+    toes = {t["child_frame_id"] for t in by_topic["/tf_static"][0]["transforms"]}
+    assert toes == {f"toe_{leg}" for leg in board12.leg_names}
+    assert all(c == cycles[c["cycle"]] for c in by_topic["/cycle"])
 
 
 def test_without_the_library_the_error_says_how_to_install_it(capsys, monkeypatch):

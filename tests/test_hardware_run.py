@@ -87,9 +87,9 @@ def walking_writes(emu, board, a_v_rad):
 def test_polypod_run_hardware_walks_the_gait_on_the_emulator(robot, tmp_path, capsys):
     from polypod.cli import main
     emu, chip, path = robot
-    tele = tmp_path / "run.jsonl"
+    tele, rec = tmp_path / "run.jsonl", tmp_path / "run.mcap"
     argv = ["run", "--hardware", "--board", str(path), "--cycles", "3", "--controller", "open:20",
-            "--telemetry", str(tele)]
+            "--telemetry", str(tele), "--record", str(rec)]
     for s in SHORT:
         argv += ["--set", s]
     assert main(argv) == 0, capsys.readouterr().err
@@ -108,6 +108,22 @@ def test_polypod_run_hardware_walks_the_gait_on_the_emulator(robot, tmp_path, ca
     h = cycles[-1]["health"]
     assert h["servos"]["leg_yaw_1"]["voltage_v"] == 12.0 and h["counts_by_electrode"]["a"]["1"] == 20
     assert cycles[-1]["counts"]["L1"] == [240, 240] and cycles[-1]["counts"]["L2"] == [20, 20]
+
+    # the recording's diagnostics, about once a second, read by a decoder not ours: every
+    # servo (its ID, the voltage the emulator reports), the chip, the buses' counters
+    from mcap.reader import make_reader
+    from mcap_ros1.decoder import DecoderFactory
+    with open(rec, "rb") as f:
+        arrays = [m for _, _, _, m in make_reader(f, decoder_factories=[DecoderFactory()])
+                  .iter_decoded_messages(topics=["/diagnostics"])]
+    assert 3 <= len(arrays) <= 5                                   # 3 s and more of walking at 1 Hz
+    status = {s.name: s for s in arrays[-1].status}
+    assert set(status) == {f"servo {j.name}" for j in board.joints} | {"contact chip a", "buses"}
+    yaw = status["servo leg_yaw_1"]
+    assert (yaw.level, yaw.message, yaw.hardware_id) == (0, "ok", "dynamixel ID 13")
+    assert {v.key: v.value for v in yaw.values}["voltage_v"] == "12.0"
+    assert status["contact chip a"].level == 0
+    assert int({v.key: v.value for v in status["buses"].values}["transactions"]) > 0
 
 
 @pytest.mark.slow

@@ -16,12 +16,14 @@ from polypod.cli import main
 from polypod.firmware.telemetry import read_telemetry
 
 TOPICS = {"/joints": "polypod/Joints", "/contacts": "polypod/Contacts", "/loop": "polypod/Loop",
-          "/joint_states": "foxglove_msgs/JointStates", "/robot_description": "std_msgs/String",
-          "/tf": "tf2_msgs/TFMessage", "/cycle": "polypod.Cycle", "/log": "foxglove.Log"}
-# centipede12 runs at 100 Hz; with a 0.5 s gait cycle that is 50 ticks a cycle
+          "/joint_states": "sensor_msgs/JointState", "/robot_description": "std_msgs/String",
+          "/tf": "tf2_msgs/TFMessage", "/tf_static": "tf2_msgs/TFMessage",
+          "/diagnostics": "diagnostic_msgs/DiagnosticArray", "/cycle": "polypod.Cycle", "/log": "foxglove.Log"}
+# centipede12 runs at 100 Hz; with a 0.5 s gait cycle that is 50 ticks a cycle, and each
+# 0.2 s ramp 20 ticks
 HALF_S_CYCLE = ["--terrain", "flat", "--set", "gait.period_s=0.5", "--set", "loop.ramp_s=0.2",
                 "--set", "loop.stop_ramp_s=0.2"]
-TICKS_PER_CYCLE = 50
+TICKS_PER_CYCLE, RAMP_TICKS = 50, 20
 
 
 def polypod(*args, **kw):
@@ -73,26 +75,37 @@ def test_a_recorded_run_reads_back_tick_by_tick_and_cycle_by_cycle(tmp_path, boa
     tel, rec = tmp_path / "run.jsonl", tmp_path / "run.mcap"
     out = polypod("run", *HALF_S_CYCLE, "--cycles", "3", "--telemetry", str(tel), "--record", str(rec))
     assert out.returncode == 0, out.stderr
-    assert f"recording: 150 ticks and 3 cycle records written to {rec}" in out.stdout
+    assert f"recording: 190 ticks and 3 cycle records written to {rec}" in out.stdout
     summary, metadata, msgs = read_back(rec)
 
-    # the channels and their schemas; one message a tick (3 cycles x 50 ticks), one a cycle
+    # the channels and their schemas; one message a tick (the ramps' 2 x 20 and 3 cycles x 50
+    # ticks), one a cycle; no devices in the simulator, so no diagnostics
     assert {c.topic: summary.schemas[c.schema_id].name for c in summary.channels.values()} == TOPICS
-    counts = {c.topic: summary.statistics.channel_message_counts[i] for i, c in summary.channels.items()}
+    counts = {c.topic: summary.statistics.channel_message_counts.get(i, 0) for i, c in summary.channels.items()}
     assert {t: counts[t] for t in ("/joints", "/contacts", "/loop", "/joint_states", "/tf")} == dict.fromkeys(
-        ("/joints", "/contacts", "/loop", "/joint_states", "/tf"), 150)
-    assert counts["/cycle"] == 3 and counts["/robot_description"] == 1
+        ("/joints", "/contacts", "/loop", "/joint_states", "/tf"), 190)
+    assert counts["/cycle"] == 3 and counts["/robot_description"] == counts["/tf_static"] == 1
+    assert counts["/diagnostics"] == 0
 
     header, cycles, tel_summary = read_telemetry(str(tel))
     assert metadata["header"]["board"] == "centipede12" and json.loads(metadata["header"]["joints"]) == header["joints"]
     assert json.loads(metadata["summary"]["cycles"]) == 3 and metadata["summary"]["stop_reason"] == "completed"
 
-    # a tick every 10 ms of gait time, on the file's timeline too
+    # a tick every 10 ms of gait time, on the file's timeline too, from the start-up ramp's
+    # first (-0.2 s) to the stop ramp's last (1.5 + 0.19 s)
     joints = msgs["/joints"]
-    assert [round(m.t_s, 9) for _, m in joints] == [round(0.01 * k, 9) for k in range(150)]
+    assert [round(m.t_s, 9) for _, m in joints] == [round(0.01 * k, 9) for k in range(-20, 170)]
     assert all(abs((t - joints[0][0]) - 10_000_000 * k) <= 1 for k, (t, _) in enumerate(joints))
-
+    # the ramps: nothing read (contacts unknown, no present angle, no A_v); the stop ramp ends
+    # at the neutral pose
     names, legs = list(board12.joint_names), list(board12.leg_names)
+    ramps = list(range(RAMP_TICKS)) + list(range(190 - RAMP_TICKS, 190))
+    assert all(fields(msgs["/contacts"][k][1].contact, legs) == [-1] * len(legs) for k in ramps)
+    assert all(math.isnan(msgs["/loop"][k][1].a_v_deg) for k in ramps)
+    assert all(math.isnan(p) for k in ramps for p in fields(joints[k][1].present_deg, names))
+    assert fields(joints[-1][1].goal_deg, names) == [0.0] * len(names)
+    assert not any(math.isnan(msgs["/loop"][k][1].a_v_deg) for k in range(RAMP_TICKS, 190 - RAMP_TICKS))
+
     by_t = {round(m.t_s, 9): k for k, (_, m) in enumerate(joints)}
     for c in cycles:
         # the cycle record's goals are the last tick's goals, rounded as the telemetry rounds them
@@ -113,16 +126,27 @@ def test_a_recorded_run_reads_back_tick_by_tick_and_cycle_by_cycle(tmp_path, boa
     import xml.etree.ElementTree as ET
     urdf = ET.fromstring(msgs["/robot_description"][0][1].data)
     moving = [j.get("name") for j in urdf.iter("joint") if j.get("type") != "fixed"]
-    t_ns, states = msgs["/joint_states"][100]
-    assert sorted(j.name for j in states.joints) == sorted(moving)
-    position = {j.name: j.position for j in states.joints}
-    present = fields(joints[100][1].present_deg, names)
+    t_ns, states = msgs["/joint_states"][100 + RAMP_TICKS]
+    assert sorted(states.name) == sorted(moving) and len(states.position) == len(moving)
+    assert states.velocity == states.effort == ()          # not measured: empty, as ROS allows
+    position = dict(zip(states.name, states.position))
+    present = fields(joints[100 + RAMP_TICKS][1].present_deg, names)
     lift_3 = math.radians(present[names.index("leg_lift_3")])
     assert math.isclose(position["leg_lift_3"], lift_3, abs_tol=1e-12)
     assert abs(lift_3) > 0.1                      # one of the two legs is lifted by the cable at this tick
     assert math.isclose(position["lift_L3"], max(0.0, lift_3), abs_tol=1e-12)
     assert math.isclose(position["lift_R3"], max(0.0, -lift_3), abs_tol=1e-12)
-    assert position["knee_L3"] == 0.0 and states.timestamp.to_nsec() == t_ns == joints[100][0]
+    assert position["knee_L3"] == 0.0 and states.header.stamp.to_nsec() == t_ns == joints[100 + RAMP_TICKS][0]
+    # /tf_static: each toe's frame, fixed on its lower leg at the leg's toe, as the URDF says
+    static = {t.child_frame_id: t for t in msgs["/tf_static"][0][1].transforms}
+    fixed = {j.find("child").get("link"): j for j in urdf.iter("joint") if j.get("type") == "fixed"}
+    assert set(static) == set(fixed) == {f"toe_{leg}" for leg in legs}
+    toe = static["toe_R2"]
+    assert toe.header.frame_id == "lower_R2"
+    xyz = [float(v) for v in fixed["toe_R2"].find("origin").get("xyz").split()]
+    assert [toe.transform.translation.x, toe.transform.translation.y, toe.transform.translation.z] == xyz
+    assert xyz[1] < 0 and xyz[2] < 0                       # a right leg's toe: out to the right, down
+    assert toe.transform.rotation.w == 1.0
 
     # the world -> head transform of every tick, stamped as the tick: the kinematic sim's
     # head on the ground plane, turned about z only, and going somewhere

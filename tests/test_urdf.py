@@ -26,10 +26,13 @@ def test_the_urdf_has_the_boards_links_joints_limits_axes_and_masses(tmp_path, c
     board = boards.load_board(name)
     robot = yourdfpy.URDF.load(str(export(tmp_path, name, capsys)), load_meshes=False)
     assert robot.validate()
-    # per module: a yaw stage, the shell, the drum, the shoulder bar and 2 x 2 leg links; the head
-    assert len(robot.robot.links) == 8 * modules + 1 and robot.base_link == "head"
+    # per module: a yaw stage, the shell, the drum, the shoulder bar, 2 x 2 leg links and 2 toe
+    # frames; the head
+    assert len(robot.robot.links) == 10 * modules + 1 and robot.base_link == "head"
     passive = {f"{kind}_{side}{i}" for kind in ("lift", "knee") for side in "LR" for i in range(1, modules + 1)}
-    assert set(robot.joint_map) == set(board.joint_names) | passive and len(robot.joint_map) == 8 * modules
+    toes = {f"toe_{side}{i}" for side in "LR" for i in range(1, modules + 1)}
+    assert set(robot.joint_map) == set(board.joint_names) | passive | toes and len(robot.joint_map) == 10 * modules
+    assert {robot.joint_map[t].type for t in toes} == {"fixed"}
     for j in board.joints:
         got = robot.joint_map[j.name]
         assert got.type == "revolute" and tuple(got.axis) == AXES[j.role], j.name
@@ -42,7 +45,7 @@ def test_the_urdf_has_the_boards_links_joints_limits_axes_and_masses(tmp_path, c
         lift = robot.joint_map[f"lift_{side}1"]
         assert tuple(lift.axis) == (sign, 0, 0) and lift.limit.effort == 0        # passive: a pivot, no motor
         assert (lift.limit.lower, lift.limit.upper) == pytest.approx((0, math.radians(60)))   # on its stop .. 60 deg
-    assert sum(link.inertial.mass for link in robot.robot.links) == pytest.approx(total_kg, abs=1e-9)
+    assert sum(link.inertial.mass for link in robot.robot.links if link.inertial) == pytest.approx(total_kg, abs=1e-9)
 
 
 @pytest.mark.slow        # yourdfpy, as above
@@ -60,6 +63,8 @@ def test_the_urdf_frames_and_signs_by_hand(tmp_path, capsys):
     assert where("lower_L1") == pytest.approx([-0.06, 0.06 + 0.0545007 / 2, -0.0716219 / 2], abs=1e-6)
     toe = robot.link_map["lower_L1"].visuals[1].origin[:3, 3]          # the toe sphere, from the knee
     assert toe == pytest.approx([0, 0.0545007 / 2, -0.0716219 / 2], abs=1e-6)
+    # the toe's frame (its electrode) at the sphere's centre: the whole leg's reach from the pivot
+    assert where("toe_L1") == pytest.approx([-0.06, 0.06 + 0.0545007, -0.0716219], abs=1e-6)
     # body_pitch_1 +30 deg swings module 1's rear down: its leg pivot d_l sin 30 = 0.03 m lower
     assert where("assembly_1", body_pitch_1=math.radians(30)) == pytest.approx(
         [-0.06 * math.cos(math.radians(30)), 0, -0.03], abs=1e-9)

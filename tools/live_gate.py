@@ -8,6 +8,12 @@ process is this user's or root's (Linux: the owner of the client's end, in
 a page on some web site, open in the operator's browser, must not read the robot's
 state. Off loopback the page asks for its printed token, and Foxglove, which has none,
 is served behind the origin check with a warning.
+
+The gate also lets in clients of the protocol's published name, `foxglove.websocket.v1`
+(the official ws-protocol client, older Foxglove and Lichtblick builds): the SDK's server
+speaks the same protocol under the name `foxglove.sdk.v1` and refuses the old name
+(HTTP 400), so a client that offers only the old name has it renamed in its request, and
+the server's answer renamed back.
 """
 from __future__ import annotations
 
@@ -19,6 +25,7 @@ import os
 # desktop app, a script) sends no Origin at all.
 FOXGLOVE_ORIGINS = ("https://app.foxglove.dev",)
 HEAD_LIMIT_BYTES = 16384
+SDK_PROTOCOL, PUBLISHED_PROTOCOL = "foxglove.sdk.v1", "foxglove.websocket.v1"
 
 
 def _hex_port(field: str) -> tuple[str, int]:
@@ -111,7 +118,12 @@ class Gate:
                 await writer.drain()
                 return
             up_reader, up_writer = await asyncio.open_connection("127.0.0.1", self.upstream_port)
-            up_writer.write(head)
+            offered = [p.strip() for p in (_header(head, "sec-websocket-protocol") or "").split(",")]
+            renamed = PUBLISHED_PROTOCOL in offered and SDK_PROTOCOL not in offered
+            up_writer.write(_rename(head, PUBLISHED_PROTOCOL, SDK_PROTOCOL) if renamed else head)
+            if renamed:
+                answer = await asyncio.wait_for(up_reader.readuntil(b"\r\n\r\n"), timeout=10)
+                writer.write(_rename(answer, SDK_PROTOCOL, PUBLISHED_PROTOCOL))
             await asyncio.gather(_pipe(reader, up_writer), _pipe(up_reader, writer))
         except (asyncio.IncompleteReadError, asyncio.LimitOverrunError, asyncio.TimeoutError, ConnectionError,
                 OSError):
@@ -126,6 +138,16 @@ def _header(head: bytes, name: str) -> str | None:
         if sep and key.strip().lower() == name:
             return value.strip()
     return None
+
+
+def _rename(head: bytes, old: str, new: str) -> bytes:
+    """The head with the subprotocol `old` named `new` in its Sec-WebSocket-Protocol line."""
+    lines = head.split(b"\r\n")
+    for k, line in enumerate(lines):
+        key, sep, value = line.partition(b":")
+        if sep and key.strip().lower() == b"sec-websocket-protocol":
+            lines[k] = key + b": " + value.strip().replace(old.encode(), new.encode())
+    return b"\r\n".join(lines)
 
 
 async def _pipe(reader, writer) -> None:

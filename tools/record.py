@@ -52,6 +52,7 @@ DEG_PER_RAD = 180.0 / math.pi
 SEPARATOR = "=" * 80           # between a ROS 1 message definition and the types it uses
 BACKLOG_S = 10.0               # ticks the writer may fall behind, in seconds of the loop
 BACKLOG_WAIT_S = 1.0           # then the robot's loop waits this long for it before it stops safely
+HEALTH_PERIOD_S = 1.0          # /diagnostics this often: the servos' health is read about once a second
 LEVELS = {logging.DEBUG: 1, logging.INFO: 2, logging.WARNING: 3, logging.ERROR: 4, logging.CRITICAL: 5}
 
 
@@ -76,12 +77,80 @@ def _definition(main: str, *used: tuple[str, str]) -> str:
     return main + "".join(f"\n{SEPARATOR}\nMSG: {name}\n{text}" for name, text in used)
 
 
-WORLD, HEAD = b"world", b"head"      # the /tf frames: the terrain's, and the URDF's root link
+WORLD, HEAD = "world", "head"      # the /tf frames: the terrain's, and the URDF's root link
 
 
 def _ros_string(text: str) -> bytes:
     data = text.encode("utf-8")
     return struct.pack("<I", len(data)) + data
+
+
+HEADER = ("std_msgs/Header", "uint32 seq\ntime stamp\nstring frame_id")
+TF_SPEC = ("tf2_msgs/TFMessage", "ros1msg", _definition(
+    "geometry_msgs/TransformStamped[] transforms",
+    ("geometry_msgs/TransformStamped", "std_msgs/Header header\nstring child_frame_id\n"
+                                       "geometry_msgs/Transform transform"), HEADER,
+    ("geometry_msgs/Transform", "geometry_msgs/Vector3 translation\ngeometry_msgs/Quaternion rotation"),
+    ("geometry_msgs/Vector3", "float64 x\nfloat64 y\nfloat64 z"),
+    ("geometry_msgs/Quaternion", "float64 x\nfloat64 y\nfloat64 z\nfloat64 w")), "ros1")
+_STAMP = struct.Struct("<IIII")      # a header: seq, stamp (sec, nsec), its frame_id's length
+_POSE = struct.Struct("<7d")         # translation, rotation (x y z w)
+OK, WARN, ERROR, STALE = 0, 1, 2, 3  # diagnostic_msgs/DiagnosticStatus levels
+
+
+def _header(t_ns: int, frame: str = "") -> bytes:
+    sec, nsec = divmod(t_ns, 1_000_000_000)
+    return _STAMP.pack(0, sec, nsec, len(frame)) + frame.encode()
+
+
+def _transforms(t_ns: int, transforms) -> bytes:
+    """tf2_msgs/TFMessage of (parent, child, translation, rotation x y z w) frames."""
+    out = [struct.pack("<I", len(transforms))]
+    for parent, child, xyz, xyzw in transforms:
+        out += [_header(t_ns, parent), _ros_string(child), _POSE.pack(*xyz, *xyzw)]
+    return b"".join(out)
+
+
+def _fixed_joints(urdf: str) -> list:
+    """(parent, child, xyz, quaternion x y z w) of each fixed joint of a URDF."""
+    import xml.etree.ElementTree as ET
+    out = []
+    for j in ET.fromstring(urdf).iter("joint"):
+        if j.get("type") != "fixed":
+            continue
+        origin = j.find("origin")
+        xyz = [float(v) for v in (origin.get("xyz", "0 0 0") if origin is not None else "0 0 0").split()]
+        roll, pitch, yaw = [float(v) / 2 for v in (origin.get("rpy", "0 0 0") if origin is not None else "0 0 0").split()]
+        cr, sr, cp, sp, cy, sy = (math.cos(roll), math.sin(roll), math.cos(pitch), math.sin(pitch),
+                                  math.cos(yaw), math.sin(yaw))
+        quat = (sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy,
+                cr * cp * cy + sr * sp * sy)
+        out.append((j.find("parent").get("link"), j.find("child").get("link"), xyz, quat))
+    return out
+
+
+def diagnostic_statuses(health: dict) -> list:
+    """(level, name, message, hardware_id, [(key, value)]) of every servo, every contact
+    chip and the buses' counters in a HAL's health; [] for a HAL without devices."""
+    out = []
+    for joint, h in health.get("servos", {}).items():
+        values = [(k, "" if h.get(k) is None else str(h[k]))
+                  for k in ("voltage_v", "temperature_c", "error_bits", "dropped_replies")]
+        if h.get("errors"):
+            level, message = ERROR, ", ".join(h["errors"])
+        elif h.get("voltage_v") is None:
+            level, message = STALE, "not read yet"
+        else:
+            level, message = OK, "ok"
+        out.append((level, f"servo {joint}", message, f"dynamixel ID {h['id']}" if "id" in h else joint, values))
+    for chip, h in health.get("chips", {}).items():
+        level = ERROR if h.get("faulted") else OK
+        out.append((level, f"contact chip {chip}", "faulted" if level else "ok", chip,
+                    [(k, str(h.get(k))) for k in ("errors", "unknown_ticks")]))
+    if out and health.get("counters"):
+        out.append((OK, "buses", "counters since the start", "",
+                    [(k, str(v)) for k, v in sorted(health["counters"].items())]))
+    return out
 
 
 LOG_SCHEMA = {   # foxglove.Log, as Foxglove publishes it in JSON Schema
@@ -128,40 +197,36 @@ class Channels:
                 (per_leg, _fields("float64", legs)), (leg_states, _fields("int8", legs))), "ros1"),
             "/loop": ("polypod/Loop", "ros1msg", "float64 t_s\nfloat64 a_v_deg\nfloat64 a_v_target_deg\n"
                       "float64 lateness_ms\nuint32 overruns\nuint32 missed_periods", "ros1"),
-            "/joint_states": ("foxglove_msgs/JointStates", "ros1msg", _definition(
-                f"time timestamp\n{js}[] joints",
-                (js, "string name\nfloat64 position\nfloat64 velocity\nfloat64 acceleration\nfloat64 effort")), "ros1"),
+            "/joint_states": ("sensor_msgs/JointState", "ros1msg", _definition(
+                "std_msgs/Header header\nstring[] name\nfloat64[] position\nfloat64[] velocity\nfloat64[] effort",
+                HEADER), "ros1"),
             "/robot_description": ("std_msgs/String", "ros1msg", "string data", "ros1"),
-            "/tf": ("tf2_msgs/TFMessage", "ros1msg", _definition(
-                "geometry_msgs/TransformStamped[] transforms",
-                ("geometry_msgs/TransformStamped", "std_msgs/Header header\nstring child_frame_id\n"
-                                                   "geometry_msgs/Transform transform"),
-                ("std_msgs/Header", "uint32 seq\ntime stamp\nstring frame_id"),
-                ("geometry_msgs/Transform", "geometry_msgs/Vector3 translation\ngeometry_msgs/Quaternion rotation"),
-                ("geometry_msgs/Vector3", "float64 x\nfloat64 y\nfloat64 z"),
-                ("geometry_msgs/Quaternion", "float64 x\nfloat64 y\nfloat64 z\nfloat64 w")), "ros1"),
+            "/tf": TF_SPEC,
+            "/tf_static": TF_SPEC,
+            "/diagnostics": ("diagnostic_msgs/DiagnosticArray", "ros1msg", _definition(
+                "std_msgs/Header header\ndiagnostic_msgs/DiagnosticStatus[] status", HEADER,
+                ("diagnostic_msgs/DiagnosticStatus", "byte OK=0\nbyte WARN=1\nbyte ERROR=2\nbyte STALE=3\n"
+                 "byte level\nstring name\nstring message\nstring hardware_id\ndiagnostic_msgs/KeyValue[] values"),
+                ("diagnostic_msgs/KeyValue", "string key\nstring value")), "ros1"),
             "/cycle": ("polypod.Cycle", "jsonschema", json.dumps(_cycle_schema(legs)), "json"),
             "/log": ("foxglove.Log", "jsonschema", json.dumps(LOG_SCHEMA), "json"),
         }
         if urdf is None:
-            del self.specs["/robot_description"]
+            del self.specs["/robot_description"], self.specs["/tf_static"]
         self._joints = struct.Struct(f"<{1 + 3 * self.n_joints}d")
         self._contacts = struct.Struct(f"<{1 + self.n_legs}d{2 * self.n_legs}b")
         self._loop = struct.Struct("<4d2I")
-        # one transform: count, header (seq, stamp, "world"), "head", translation, rotation (x y z w)
-        self._tf = struct.Struct(f"<IIIII{len(WORLD)}sI{len(HEAD)}s7d")
         # the URDF's joints: the board's, then each leg's passive pivot and knee, which a
         # publisher fills from the lift servo (sim_hal/urdf.py): lift_Li = max(0, leg_lift_i),
         # lift_Ri = max(0, -leg_lift_i), knees 0
         self._lifts = [(f"lift_{leg}", joints.index(f"leg_lift_{leg[1:]}"), 1.0 if leg[0] == "L" else -1.0)
                        for leg in legs]
         names = joints + [n for n, _, _ in self._lifts] + [f"knee_{leg}" for leg in legs]
-        # one struct for the whole message: stamp, count, then per joint its name (length,
-        # bytes) and position, velocity, acceleration, effort (NaN: not given); a tick only
-        # fills the positions, every 6th argument from the 6th on
-        encoded = [n.encode() for n in names]
-        self._js = struct.Struct("<III" + "".join(f"I{len(n)}s4d" for n in encoded))
-        self._js_args = [0, 0, len(names)] + [x for n in encoded for x in (len(n), n, 0.0, NAN, NAN, NAN)]
+        # a JointState: the header, the names (the same every tick, encoded once), the
+        # positions; no velocities or efforts (empty arrays, as ROS allows)
+        self._names = struct.pack("<I", len(names)) + b"".join(_ros_string(n) for n in names)
+        self._positions = struct.Struct(f"<I{len(names)}dII")
+        self.static_transforms = _fixed_joints(urdf) if urdf else []
 
     # ------------------------------------------------------------ encoders
     def joints(self, t_s: float, goal_deg, present_deg, present_age_s) -> bytes:
@@ -175,19 +240,34 @@ class Channels:
         return self._loop.pack(t_s, a_v_deg, a_v_target_deg, lateness_ms, overruns, missed)
 
     def joint_states(self, t_ns: int, angles_rad) -> bytes:
-        """The URDF joints' angles from the board's joints' (radians, joint order)."""
+        """sensor_msgs/JointState of the URDF joints from the board's joints' angles (radians)."""
         values = list(angles_rad) + [max(0.0, sign * angles_rad[k]) for _, k, sign in self._lifts] \
             + [0.0] * self.n_legs
-        args = self._js_args
-        args[0], args[1] = divmod(t_ns, 1_000_000_000)
-        args[5::6] = values
-        return self._js.pack(*args)
+        return _header(t_ns) + self._names + self._positions.pack(len(values), *values, 0, 0)
 
-    def tf(self, t_ns: int, pose) -> bytes:
+    @staticmethod
+    def tf(t_ns: int, pose) -> bytes:
         """The world-to-head transform of a head pose (x, y, z, qw, qx, qy, qz)."""
         x, y, z, qw, qx, qy, qz = pose
-        sec, nsec = divmod(t_ns, 1_000_000_000)
-        return self._tf.pack(1, 0, sec, nsec, len(WORLD), WORLD, len(HEAD), HEAD, x, y, z, qx, qy, qz, qw)
+        return _transforms(t_ns, [(WORLD, HEAD, (x, y, z), (qx, qy, qz, qw))])
+
+    def tf_static(self, t_ns: int) -> bytes:
+        """The URDF's fixed joints (each toe's frame on its lower leg), for /tf_static."""
+        return _transforms(t_ns, self.static_transforms)
+
+    @staticmethod
+    def diagnostics(t_ns: int, health: dict) -> bytes | None:
+        """diagnostic_msgs/DiagnosticArray of a HAL's health (`Hal.health()`), or None if it
+        has no device (a simulator)."""
+        statuses = diagnostic_statuses(health)
+        if not statuses:
+            return None
+        out = [_header(t_ns), struct.pack("<I", len(statuses))]
+        for level, name, message, hardware_id, values in statuses:
+            out += [struct.pack("<b", level), _ros_string(name), _ros_string(message), _ros_string(hardware_id),
+                    struct.pack("<I", len(values))]
+            out += [_ros_string(k) + _ros_string(v) for k, v in values]
+        return b"".join(out)
 
     def robot_description(self) -> bytes:
         return _ros_string(self.urdf)
@@ -241,7 +321,9 @@ class Recorder:
         self._raised = False
         self.ticks = 0
         self._base_ns: int | None = None   # Unix time of gait time 0
-        self._last_ns = 0
+        self._last_ns, self._last_t_s = 0, 0.0
+        self._dt_s = 1.0 / board.loop.rate_hz
+        self._health_t_s = -math.inf
         self._max_backlog = max(100, round(BACKLOG_S * board.loop.rate_hz))
         self._queue: queue.SimpleQueue = queue.SimpleQueue()
         self._handler: _LogTap | None = None
@@ -249,21 +331,40 @@ class Recorder:
         self._thread.start()
 
     # ------------------------------------------------------------ the loop's side
-    def tick(self, t_s, now_s, goals, latest, stance, reading, a_v_rad, a_v_target_rad, loop, pose=None) -> None:
+    def tick(self, t_s, now_s, goals, latest, stance, reading, a_v_rad, a_v_target_rad, loop, pose=None,
+             health=None) -> None:
         """One walking tick: its values are copied and queued (microseconds); a write that
-        failed before is raised here, once, as the TelemetryError the firmware stops on."""
+        failed before is raised here, once, as the TelemetryError the firmware stops on.
+        `health`: the HAL's health reader, asked once every HEALTH_PERIOD_S of the run."""
         if self.error is not None and not self._raised:
             self._raised = True
             raise TelemetryError(self.error, self.path)
-        if self._base_ns is None:
-            self._base_ns = time.time_ns() - round(t_s * 1e9)
-        self._last_ns = self._base_ns + round(t_s * 1e9)
-        self.ticks += 1
-        self._queue.put(("tick", self._last_ns, t_s, now_s, goals[:], latest.rad[:], latest.t_s[:],
-                         list(reading.counts), list(reading.states), stance[:], a_v_rad, a_v_target_rad,
-                         loop.late_s, loop.overruns, loop.missed, pose))
+        self._put(t_s, now_s, goals, latest.rad[:], latest.t_s[:], list(reading.counts), list(reading.states),
+                  stance[:], a_v_rad, a_v_target_rad, loop, pose)
+        if health is not None and t_s >= self._health_t_s + HEALTH_PERIOD_S:
+            self._health_t_s = t_s
+            self._queue.put(("health", self._last_ns, health()))
         if self._queue.qsize() > self._max_backlog:
             self._catch_up()
+
+    def ramp(self, goals, loop, pose=None, t_s: float | None = None) -> None:
+        """A tick of a start-up (`t_s` before the walk's 0) or stop ramp (None: a tick after
+        the last recorded): the goals; nothing was read. Never raises (a stop ramps in the
+        firmware's fault path too)."""
+        if self.error is not None:
+            return
+        t_s = self._last_t_s + self._dt_s if t_s is None else t_s
+        n, m = self.channels.n_joints, self.channels.n_legs
+        self._put(t_s, 0.0, goals[:], [None] * n, [None] * n, [None] * m, [-1] * m, [False] * m, NAN, NAN, loop,
+                  pose)
+
+    def _put(self, t_s, now_s, goals, present, read_at, counts, states, stance, a_v, a_t, loop, pose) -> None:
+        if self._base_ns is None:
+            self._base_ns = time.time_ns() - round(t_s * 1e9)
+        self._last_ns, self._last_t_s = self._base_ns + round(t_s * 1e9), t_s
+        self.ticks += 1
+        self._queue.put(("tick", self._last_ns, t_s, now_s, goals, present, read_at, counts, states, stance,
+                         a_v, a_t, loop.late_s, loop.overruns, loop.missed, pose))
 
     def _catch_up(self) -> None:
         """The writer fell behind: on a virtual clock wait for it while it writes; on the
@@ -340,6 +441,10 @@ class Recorder:
             w.add_message(ids["/joint_states"], t_ns, ch.joint_states(t_ns, angles), t_ns)
             if pose is not None:
                 w.add_message(ids["/tf"], t_ns, ch.tf(t_ns, pose), t_ns)
+        elif kind == "health":
+            data = ch.diagnostics(t_ns, item[2])
+            if data is not None:
+                w.add_message(ids["/diagnostics"], t_ns, data, t_ns)
         elif kind == "cycle":
             w.add_message(ids["/cycle"], t_ns, ch.cycle(item[2]), t_ns)
             self._sync()
@@ -349,6 +454,7 @@ class Recorder:
             w.add_metadata("header", _metadata(item[2]))
             now = time.time_ns()
             w.add_message(ids["/robot_description"], now, ch.robot_description(), now)
+            w.add_message(ids["/tf_static"], now, ch.tf_static(now), now)
             self._sync()
         elif kind == "summary":
             w.add_metadata("summary", _metadata(item[2]))

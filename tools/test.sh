@@ -4,6 +4,7 @@
 #   chromium, chromium-driver                  the live page's browser test
 #   libegl1 libegl-mesa0 libgl1-mesa-dri libopengl0   MuJoCo's offscreen renderer (MUJOCO_GL=egl)
 #   debootstrap systemd-container              the unit under a real systemd (tests/test_systemd.py)
+# and, from the npm registry, the official Foxglove WebSocket client (tests/foxglove_client).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PACKAGES=(chromium chromium-driver libegl1 libegl-mesa0 libgl1-mesa-dri libopengl0 debootstrap systemd-container)
@@ -25,4 +26,8 @@ if [ ${#missing[@]} -gt 0 ]; then
     fi
 fi
 export MUJOCO_GL="${MUJOCO_GL:-egl}"
+if [ ! -d tests/foxglove_client/node_modules ]; then
+    npm ci --silent --prefix tests/foxglove_client \
+        || echo "tools/test.sh: npm ci failed; the official Foxglove client's test will fail saying so" >&2
+fi
 python3 -m venv .venv && .venv/bin/pip install -q '.[test]' && .venv/bin/python -m pytest "$@"

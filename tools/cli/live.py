@@ -43,6 +43,7 @@ from polypod.live_hub import MAX_CLIENTS, Client, Hub, log
 
 WRITE_TIMEOUT_S = 10.0       # a page that takes no data this long is closed
 RECONNECT_S = 0.5
+HEALTH_PERIOD_NS = 1_000_000_000   # /diagnostics at most this often, as a recording has them
 
 
 def _install_hint() -> str:
@@ -269,6 +270,7 @@ class FoxgloveBridge:
         self.out: dict = {}            # topic -> foxglove.Channel
         self.description_wanted = False
         self._last_warn = -math.inf
+        self._last_health = -math.inf
 
     def put(self, text: str) -> None:
         rec = json.loads(text)
@@ -281,9 +283,10 @@ class FoxgloveBridge:
                 return
             if self.channels is None:
                 return
-            if self.description_wanted and "/robot_description" in self.out:
+            if self.description_wanted and "/robot_description" in self.out:   # the robot's model, latched
                 self.description_wanted = False
                 self._send("/robot_description", now, self.channels.robot_description())
+                self._send("/tf_static", now, self.channels.tf_static(now))
             if kind == "state":
                 self._state(rec, now)
             elif kind == "cycle":
@@ -313,6 +316,11 @@ class FoxgloveBridge:
         self._send("/joint_states", now, ch.joint_states(now, angles))
         if rec.get("pose"):
             self._send("/tf", now, ch.tf(now, rec["pose"]))
+        if rec.get("health") and now - self._last_health >= HEALTH_PERIOD_NS:
+            data = ch.diagnostics(now, rec["health"])
+            if data is not None:
+                self._last_health = now
+                self._send("/diagnostics", now, data)
         for ev in rec.get("events", ()):
             self._log(now, logging.WARNING, _event_line(ev))
 
@@ -374,7 +382,7 @@ async def serve_foxglove(args) -> None:
 
     class Listener(ServerListener):
         def on_subscribe(self, client, channel) -> None:    # the server's thread: a flag only
-            if channel.topic == "/robot_description":       # the model goes to whoever asks
+            if channel.topic in ("/robot_description", "/tf_static"):   # the model goes to whoever asks
                 bridge.description_wanted = True
 
     # the SDK's server on a loopback port of its own, behind polypod's gate on the port the
