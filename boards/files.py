@@ -99,3 +99,47 @@ def write_atomic(path: str | os.PathLike, text: str) -> None:
         os.fsync(dfd)
     finally:
         os.close(dfd)
+
+
+class Stream:
+    """A file written as it goes (telemetry lines, a recording): `path`, or standard output
+    for `-`, which `close` leaves open. `sync` puts what is written onto the disk when it
+    is a file (a pipe or a terminal has no disk to wait for); `tell` counts what was
+    written, so a writer that asks where it is (MCAP's, for its index) can write to a pipe."""
+
+    def __init__(self, path: str | os.PathLike, binary: bool = False):
+        self.path = os.fspath(path)
+        if self.path == STDOUT:
+            self.file = sys.stdout.buffer if binary else sys.stdout
+            self._owned = False
+        else:
+            self.file = open(self.path, "wb" if binary else "w", encoding=None if binary else "utf-8")
+            self._owned = True
+        try:
+            self._durable = stat.S_ISREG(os.fstat(self.file.fileno()).st_mode)
+        except (OSError, ValueError, AttributeError):      # a stand-in stdout (a test's capture)
+            self._durable = False
+
+        self._written = 0
+
+    def write(self, data) -> int:
+        self.file.write(data)
+        self._written += len(data)
+        return len(data)
+
+    def tell(self) -> int:
+        return self._written
+
+    def flush(self) -> None:
+        self.file.flush()
+
+    def sync(self) -> None:
+        self.file.flush()
+        if self._durable:
+            os.fsync(self.file.fileno())
+
+    def close(self) -> None:
+        if self._owned:
+            self.file.close()
+        else:
+            self.file.flush()

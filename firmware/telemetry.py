@@ -11,9 +11,10 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import sys
 from dataclasses import dataclass
+
+from polypod.boards.files import Stream
 
 SCHEMA_VERSION = 1      # the header's `schema`: raised when a key changes meaning or goes
 
@@ -73,7 +74,7 @@ class Telemetry:
         self.path = path
         self.publisher = publisher
         self.failed = False         # a write failed: later lines go to stderr
-        self._f = open(path, "w", encoding="utf-8") if path else None
+        self._f = Stream(path) if path else None
 
     def write(self, kind: str, record: dict) -> None:
         if self.publisher is not None:
@@ -86,8 +87,7 @@ class Telemetry:
             return
         try:
             self._f.write(line)
-            self._f.flush()
-            os.fsync(self._f.fileno())
+            self._f.sync()
         except OSError as e:
             self.failed = True
             self._close_quietly()

@@ -124,6 +124,14 @@ def test_polypod_run_hardware_walks_the_gait_on_the_emulator(robot, tmp_path, ca
     assert {v.key: v.value for v in yaw.values}["voltage_v"] == "12.0"
     assert status["contact chip a"].level == 0
     assert int({v.key: v.value for v in status["buses"].values}["transactions"]) > 0
+    # and for ROS 2, read back by rosbags as diagnostic_msgs/msg/DiagnosticArray
+    from test_record import read_ros2
+    assert main(["record", "export", "--ros2", str(rec)]) == 0
+    kind, arrays2 = read_ros2(tmp_path / "run.ros2.mcap")["/diagnostics"]
+    assert kind == "diagnostic_msgs/msg/DiagnosticArray" and len(arrays2) == len(arrays)
+    yaw2 = next(s for s in arrays2[-1].status if s.name == "servo leg_yaw_1")
+    assert (yaw2.level, yaw2.hardware_id, yaw2.values[0].key, yaw2.values[0].value) == \
+        (0, "dynamixel ID 13", "voltage_v", "12.0")
 
 
 @pytest.mark.slow

@@ -48,6 +48,20 @@ def read_back(path):
     return summary, metadata, by_topic
 
 
+def read_ros2(path) -> dict:
+    """topic -> (ROS 2 type, messages) of a ROS 2 MCAP file, read by rosbags (not ours)."""
+    from pathlib import Path
+
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+    out = {}
+    with AnyReader([Path(path)], default_typestore=get_typestore(Stores.ROS2_HUMBLE)) as reader:
+        for connection, _, raw in reader.messages():
+            out.setdefault(connection.topic, (connection.msgtype, []))[1].append(
+                reader.deserialize(raw, connection.msgtype))
+    return out
+
+
 def streamed_cycles(path) -> list[dict]:
     """The /cycle records of a file that was never finished, read record by record up to
     where it was cut (what a stream reader recovers)."""
@@ -165,6 +179,25 @@ def test_a_recorded_run_reads_back_tick_by_tick_and_cycle_by_cycle(tmp_path, boa
     assert [text.split(":")[0] for level, text in lines if level == 2 and text.startswith("cycle ")] == \
         ["cycle 1", "cycle 2", "cycle 3"]
 
+    # for ROS 2: the same messages, read back by rosbags with ROS 2 Humble's own type definitions
+    ros2 = tmp_path / "run.ros2.mcap"
+    out = polypod("record", "export", "--ros2", str(rec))
+    assert out.returncode == 0 and out.stdout.startswith(f"exported {rec} for ROS 2 into {ros2}: "), out.stderr
+    got = read_ros2(ros2)
+    assert {t: kind for t, (kind, _) in got.items()} == {
+        "/joint_states": "sensor_msgs/msg/JointState", "/tf": "tf2_msgs/msg/TFMessage",
+        "/tf_static": "tf2_msgs/msg/TFMessage", "/robot_description": "std_msgs/msg/String",
+        "/cycle": "std_msgs/msg/String", "/log": "rcl_interfaces/msg/Log"}
+    states2 = got["/joint_states"][1]
+    assert len(states2) == 190 and list(states2[100 + RAMP_TICKS].name) == list(states.name)
+    assert list(states2[100 + RAMP_TICKS].position) == list(states.position)
+    stamp = states2[100 + RAMP_TICKS].header.stamp
+    assert stamp.sec * 1_000_000_000 + stamp.nanosec == t_ns
+    assert got["/tf_static"][1][0].transforms[0].child_frame_id == "toe_L1"
+    assert [json.loads(m.data) for m in got["/cycle"][1]] == [m for _, m in msgs["/cycle"]]
+    log2 = got["/log"][1]
+    assert [m.msg for m in log2] == [text for _, text in lines] and {m.level for m in log2} >= {20}
+
 
 @pytest.mark.slow
 def test_sigint_leaves_a_finished_file(tmp_path, cli_env, wait_for_cycles):
@@ -187,18 +220,55 @@ def test_sigint_leaves_a_finished_file(tmp_path, cli_env, wait_for_cycles):
 
 
 @pytest.mark.slow
-def test_a_killed_run_keeps_its_cycles_but_the_last(tmp_path, cli_env, wait_for_cycles):
-    tel, rec = tmp_path / "run.jsonl", tmp_path / "run.mcap"
-    proc = subprocess.Popen([sys.executable, "-m", "polypod", "run", *HALF_S_CYCLE, "--realtime", "--cycles", "0",
-                             "--telemetry", str(tel), "--record", str(rec)],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=cli_env)
-    wait_for_cycles(tel, 3)
-    proc.kill()
-    proc.wait(timeout=30)
-    cycles = [{k: v for k, v in c.items() if k != "type"} for c in read_telemetry(str(tel))[1]]
-    kept = streamed_cycles(rec)
-    # each cycle's chunk is written and fsynced by the writer right after the telemetry's line
-    assert len(cycles) - 1 <= len(kept) <= len(cycles) and kept == cycles[:len(kept)]
+def test_a_run_killed_at_random_moments_is_recovered_whole_to_its_last_cycle(tmp_path, cli_env, wait_for_cycles):
+    """SIGKILL at three moments drawn at random (the seed is in the message): in the first
+    cycle, and in the middle of later ones. `polypod record recover` writes a finished
+    file that an indexed reader opens; every message in it decodes (a decoder not ours), the
+    standard types among them; it keeps every cycle but the running one."""
+    import random
+    import time
+    seed = random.randrange(1 << 30)
+    rng = random.Random(seed)
+    moments = [(0, rng.uniform(0.0, 0.45)), (1, rng.uniform(0.0, 0.5)), (3, rng.uniform(0.0, 0.5))]
+    for k, (after_cycles, extra_s) in enumerate(moments):
+        tel, rec = tmp_path / f"run{k}.jsonl", tmp_path / f"run{k}.mcap"
+        proc = subprocess.Popen([sys.executable, "-m", "polypod", "run", *HALF_S_CYCLE, "--realtime", "--cycles", "0",
+                                 "--telemetry", str(tel), "--record", str(rec)],
+                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=cli_env)
+        try:
+            if after_cycles:
+                wait_for_cycles(tel, after_cycles)
+            else:         # walking: the first tick is recorded once the start-up ramp has begun
+                t_end = time.monotonic() + 60
+                while (not rec.exists() or rec.stat().st_size < 1000) and time.monotonic() < t_end:
+                    time.sleep(0.01)
+            time.sleep(extra_s)
+        finally:
+            proc.kill()
+            proc.wait(timeout=30)
+        why = f"seed {seed}, killed {extra_s:.3f} s after cycle {after_cycles}"
+        out = polypod("record", "recover", str(rec))
+        assert out.returncode == 0, (why, out.stderr)
+        fixed = tmp_path / f"run{k}.recovered.mcap"
+        assert out.stdout.startswith(f"recovered ") and str(fixed) in out.stdout, why
+        summary, _, msgs = read_back(fixed)                  # indexed: its summary section, then every message
+        assert summary is not None and summary.chunk_indexes, why
+        assert {"/tf_static", "/robot_description"} <= msgs.keys(), why      # written at the start
+        assert {summary.schemas[c.schema_id].name for c in summary.channels.values()} >= \
+            {"sensor_msgs/JointState", "tf2_msgs/TFMessage", "diagnostic_msgs/DiagnosticArray"}, why
+        cycles = [{kk: v for kk, v in c.items() if kk != "type"} for c in read_telemetry(str(tel))[1]]
+        kept = [m for _, m in msgs.get("/cycle", [])]
+        # each cycle's chunk is written and fsynced by the writer right after the telemetry's line
+        assert len(cycles) - 1 <= len(kept) <= len(cycles) and kept == cycles[:len(kept)], why
+        if kept:          # every tick from the start-up ramp's first to the last kept cycle's end
+            t = [m.t_s for _, m in msgs["/joints"]]
+            assert t == sorted(set(t)) and t[0] == -0.2 and t[-1] >= kept[-1]["t_s"] - 0.01, why
+            assert len(msgs["/joint_states"]) == len(msgs["/tf"]) == len(t), why
+        else:             # killed in the first cycle: the ticks were in the chunk not yet written
+            assert after_cycles == 0, why
+    # a whole file is left as it is
+    again = polypod("record", "recover", str(fixed), "--out", str(tmp_path / "again.mcap"))
+    assert again.returncode == 0 and "is whole" in again.stdout and not (tmp_path / "again.mcap").exists()
 
 
 @pytest.mark.slow

@@ -306,8 +306,9 @@ class Recorder:
         from mcap.writer import CompressionType, Writer
         self.path = str(path)
         self.channels = channels_for(board)
+        from polypod.boards.files import Stream
         try:
-            self._f = open(self.path, "wb")
+            self._f = Stream(self.path, binary=True)
         except OSError as e:
             raise ValueError(f"--record {self.path} cannot be written ({e.strerror}); give another path") from None
         from polypod import __version__
@@ -462,7 +463,7 @@ class Recorder:
     def _sync(self) -> None:
         """Everything so far into the file and onto the disk (the chunk in progress ends)."""
         self._writer.flush()
-        os.fsync(self._f.fileno())
+        self._f.sync()
 
     def _failed(self, e: Exception) -> None:
         why = getattr(e, "strerror", None) or e
@@ -478,8 +479,7 @@ class Recorder:
             return
         try:
             self._writer.finish()
-            self._f.flush()
-            os.fsync(self._f.fileno())
+            self._f.sync()
             self._f.close()
         except Exception as e:
             self._failed(e)

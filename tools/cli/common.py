@@ -93,19 +93,33 @@ def _inside(path: str, folder: str) -> bool:
     return os.path.commonpath([os.path.realpath(path), folder]) == folder
 
 
-def refuse_overwrite(outputs, inputs: dict[str, str | None], folders=(), stdout_ok=()) -> None:
+APPENDED = ("--results",)     # outputs a rerun extends (it runs only the trials missing), never replaces
+
+
+def refuse_overwrite(outputs, inputs: dict[str, str | None], folders=(), force: bool = False,
+                     not_stdout: dict[str, str] | None = None) -> None:
     """Refused before anything is opened or any work done, one line naming both: an output
     (option -> path, a dict or (option, path) pairs) that breaks the rule for the files
     polypod writes (`boards.files`: a regular file, never through a link, never a device
-    or FIFO, in a folder that exists and may be written; `-` only for the options in
-    `stdout_ok`; the paths in `folders` are output folders, made if missing), an output
-    inside the installed package (a shipped board, the code, its data: writing there
-    changes polypod itself), an output that is one of the inputs (what -> path) or another
-    output, all resolved through links."""
+    or FIFO, in a folder that exists and may be written; `-` is standard output, but for
+    the options of `not_stdout`, option -> why), an output inside the installed package (a
+    shipped board, the code, its data: writing there changes polypod itself), an output
+    that is one of the inputs (what -> path) or another output, all resolved through
+    links, two outputs to standard output, and, without `force` (the command's --force),
+    a file that is there already (but for the APPENDED options). The paths in `folders`
+    are output folders, made if missing: the files written into them are outputs too."""
     from polypod.boards.files import STDOUT, check_output
+    not_stdout = not_stdout or {}
     given = [(option, out) for option, out in (outputs.items() if isinstance(outputs, dict) else outputs) if out]
     files = [(option, out) for option, out in given if out != STDOUT]
     package = package_folders()
+    for option, out in given:
+        if out == STDOUT and (option in not_stdout or option in APPENDED or out in folders):
+            raise ValueError(f"{option} -: {not_stdout.get(option, 'this option needs a path')}; give a path")
+    to_stdout = [option for option, out in given if out == STDOUT]
+    if len(to_stdout) > 1:
+        raise ValueError(f"{' and '.join(to_stdout)} are both - (standard output): one would garble the other; "
+                         "give one of them a path")
     for option, out in files:
         inside = next((f for f in package if _inside(out, f)), None)
         if inside:
@@ -125,7 +139,16 @@ def refuse_overwrite(outputs, inputs: dict[str, str | None], folders=(), stdout_
             if os.path.islink(out) or (os.path.exists(out) and not os.path.isdir(out)):
                 raise ValueError(f"{option} {out}: give a folder of your own (not a link, not a file)")
         elif not any(os.path.dirname(out) == f and not os.path.exists(f) for f in folders):
-            check_output(out, option, stdout_ok=option in stdout_ok)     # (in a folder not made yet: nothing there)
+            check_output(out, option, stdout_ok=True)     # (in a folder not made yet: nothing there)
+    for option, out in files:
+        if not force and option not in APPENDED and out not in folders and os.path.lexists(out):
+            raise ValueError(f"{option} {out} is there already: give another path, or --force to replace it")
+
+
+def stdout_taken(*paths) -> bool:
+    """Whether an output goes to standard output (`-`): the command's own lines go to stderr then."""
+    from polypod.boards.files import STDOUT
+    return STDOUT in paths
 
 
 class _CurrentStream(logging.StreamHandler):
@@ -158,8 +181,13 @@ def setup_logging(level: str = "info", cycles_to_stderr: bool = False) -> loggin
     return log
 
 
+def add_force_option(p) -> None:
+    p.add_argument("--force", action="store_true", help="replace an output file that is there (else refused)")
+
+
 def add_study_options(p) -> None:
     """The executor and results options every study command takes."""
+    add_force_option(p)
     from polypod.lab.runner import CONNECT_TIMEOUT_S, NO_WORKERS_TIMEOUT_S
     p.add_argument("--workers", type=number(1, 1024, integer=True), default=None, metavar="N",
                    help="processes on this machine, 1..1024 (default: all cores)")

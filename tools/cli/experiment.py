@@ -103,7 +103,7 @@ def experiment(args) -> int:
     robot_file = lab.robot_spec(args.robot)[0] if args.robot else None
     refuse_overwrite({"--plot": args.plot, "--results": args.results, "--targets": args.targets},
                      {"terrain file": args.terrain_file, "--robot file": robot_file, "tracking file": args.tracking,
-                      **(board_files(args.board) if args.board else {})})
+                      **(board_files(args.board) if args.board else {})}, force=args.force)
     setup = lab.Setup(args.name, sim=sim, trials=trials, cycles=args.cycles, seed=args.seed,
                       terrain_file=args.terrain_file, workers=args.workers, scheduler=args.scheduler,
                       results=args.results, progress=not args.quiet, only=lab.parse_only(args.only))

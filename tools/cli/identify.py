@@ -96,7 +96,7 @@ def refuse_clashes(args, outputs: tuple[str, ...]) -> None:
     out = [("--results", args.results)]
     if args.out:
         out += [("--out", args.out)] + [("--out", str(Path(args.out) / name)) for name in outputs]
-    refuse_overwrite(out, inputs, folders={args.out})
+    refuse_overwrite(out, inputs, folders={args.out}, force=args.force)
 
 
 def sample_handler(args) -> int:

@@ -10,7 +10,7 @@ not follow the robot in the viewer), blocks shaded by height, and a keyframe
 """
 from __future__ import annotations
 
-from polypod.cli.common import add_board_options, board_inputs, load, number, refuse_overwrite
+from polypod.cli.common import add_board_options, add_force_option, board_inputs, load, number, refuse_overwrite
 
 
 def register(sub) -> None:
@@ -23,6 +23,7 @@ def register(sub) -> None:
     p.add_argument("--seed", type=number(0, 2**32 - 1, integer=True), default=0,
                    help="terrain seed, 0..4294967295 (default 0)")
     p.add_argument("--out", required=True, metavar="FILE", help="the .xml file to write (- for standard output)")
+    add_force_option(p)
     p.set_defaults(func=write_mjcf)
 
 
@@ -51,7 +52,7 @@ def model_xml(board, terrain: str, seed: int) -> str:
 def write_mjcf(args) -> int:
     from polypod.boards.files import write_atomic
     board = load(args)
-    refuse_overwrite({"--out": args.out}, board_inputs(board), stdout_ok={"--out"})
+    refuse_overwrite({"--out": args.out}, board_inputs(board), force=args.force)
     write_atomic(args.out, model_xml(board, args.terrain, args.seed))
     if args.out == "-":
         return 0

@@ -12,12 +12,14 @@ FIGURES = ("contact_map.png", "gamma_av.png")
 
 
 def register(sub) -> None:
+    from polypod.cli.common import add_force_option
     p = sub.add_parser("plot", help="draw the contact map and the gamma / A_v history of a run",
                        description="From a telemetry file: the contact map (sensed contact beside the ideal "
                                    "stance, every leg over every cycle) and the gamma and A_v history, as PNG files "
                                    "in DIR. Needs matplotlib (the plot extra).")
     p.add_argument("telemetry", help="a telemetry file written by polypod run --telemetry")
     p.add_argument("--out", required=True, metavar="DIR", help="folder for the PNG files")
+    add_force_option(p)
     p.set_defaults(func=plot_run)
 
 
@@ -105,7 +107,7 @@ def plot_run(args) -> int:
 
     from polypod.cli.common import refuse_overwrite
     for out in (args.out, *(os.path.join(args.out, name) for name in FIGURES)):
-        refuse_overwrite({"--out": out}, {"telemetry file": args.telemetry}, folders={args.out})
+        refuse_overwrite({"--out": out}, {"telemetry file": args.telemetry}, folders={args.out}, force=args.force)
     header, cycles = _read(args.telemetry)
     plt = _matplotlib()
     os.makedirs(args.out, exist_ok=True)

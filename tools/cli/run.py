@@ -9,7 +9,7 @@ import signal
 import sys
 import time
 
-from polypod.cli.common import add_board_options, board_inputs, load, number, refuse_overwrite, setup_logging
+from polypod.cli.common import add_board_options, add_force_option, board_inputs, load, number, refuse_overwrite, setup_logging, stdout_taken
 
 DEFAULT_TERRAIN = "rugose:0.32"
 MAX_CYCLES = 10_000     # a bounded run keeps every cycle record in memory; longer: 0 (until stopped)
@@ -30,10 +30,12 @@ def register(sub) -> None:
                    help=f"gait cycles to walk, a whole number 0..{MAX_CYCLES}; 0 = until stopped (default 7)")
     p.add_argument("--seed", type=number(0, 2**32 - 1, integer=True), default=0,
                    help="terrain and sensor-noise seed (simulators), 0..4294967295")
-    p.add_argument("--telemetry", default=None, metavar="PATH", help="write JSON-lines telemetry here")
+    p.add_argument("--telemetry", default=None, metavar="PATH",
+                   help="write JSON-lines telemetry here (- for standard output; the run's lines go to stderr)")
     p.add_argument("--record", default=None, metavar="FILE.mcap",
                    help="also record every tick (goals, present angles, contacts, A_v, lateness), every cycle "
-                        "and the log into an MCAP file that Foxglove and PlotJuggler open (the foxglove extra)")
+                        "and the log into an MCAP file that Foxglove and PlotJuggler open (the foxglove extra; "
+                        "- for standard output)")
     p.add_argument("--realtime", action="store_true", help="pace the simulator to the wall clock")
     p.add_argument("--mocap", default=None, metavar="FILE",
                    help="with --hardware: a motion-capture feed, a file your tracker keeps replacing with the head's "
@@ -45,7 +47,7 @@ def register(sub) -> None:
     p.add_argument("--video", default=None, metavar="FILE",
                    help="simulators: render the walk to a video (e.g. walk.mp4)")
     p.add_argument("--snapshot", default=None, metavar="PNG",
-                   help="simulators: one frame, at the end of the last cycle")
+                   help="simulators: one frame, at the end of the last cycle (- for standard output)")
     p.add_argument("--video-fps", type=number(1, 240), default=30.0,
                    help="frames per simulated second, 1..240 (default 30)")
     p.add_argument("--video-size", default="640x360", help="WIDTHxHEIGHT in pixels, even (default 640x360)")
@@ -54,6 +56,7 @@ def register(sub) -> None:
                         "/run/polypod/live.sock under systemd, else $XDG_RUNTIME_DIR/polypod/live.sock or "
                         "/tmp/polypod-UID/live.sock; off = none)")
     p.add_argument("--json", action="store_true", help="print one JSON object (cycles, summary) instead of lines")
+    add_force_option(p)
     p.add_argument("--log-level", default="info", choices=("debug", "info", "warning", "error"),
                    help="least severe log line printed (default info: one line a cycle)")
     p.set_defaults(func=run)
@@ -144,10 +147,13 @@ def run(args) -> int:
     check_record(args)
     spec = terrain_spec(args) or ""
     refuse_overwrite({"--telemetry": args.telemetry, "--record": args.record, "--video": args.video,
-                      "--snapshot": args.snapshot},
-                     {**board_inputs(board), "terrain file": spec[5:] if spec.startswith("file:") else None})
+                      "--snapshot": args.snapshot, "--json": "-" if args.json else None},
+                     {**board_inputs(board), "terrain file": spec[5:] if spec.startswith("file:") else None},
+                     force=args.force, not_stdout={"--video": "a video file is written with seeks, which a pipe "
+                                                              "cannot take"})
+    lines_out = sys.stderr if args.json or stdout_taken(args.telemetry, args.record, args.snapshot) else sys.stdout
     check_live_socket(args)
-    log = setup_logging(args.log_level, cycles_to_stderr=args.json)
+    log = setup_logging(args.log_level, cycles_to_stderr=lines_out is sys.stderr)
     controller = make_controller(board, args.controller)
     video.prepare(args)
     hal = build(args, board)
@@ -191,19 +197,22 @@ def run(args) -> int:
     if args.telemetry:
         n = result.summary["cycles"]
         print(f"telemetry: {n} cycle record{'s' if n != 1 else ''} and the summary written to "
-              f"{os.path.abspath(args.telemetry)}",
-              file=sys.stderr if args.json else sys.stdout)
+              f"{_where(args.telemetry)}", file=lines_out)
     if recording is not None and not record_error and not recording.error:
         print(f"recording: {recording.ticks} ticks and {result.summary['cycles']} cycle records written to "
-              f"{os.path.abspath(args.record)}", file=sys.stderr if args.json else sys.stdout)
+              f"{_where(args.record)}", file=lines_out)
     if args.json:
         cycles = [{k: c[k] for k in ("cycle", "gamma", "a_v_deg", "a_v_next_deg", "displacement_bl", "per_leg",
                                      "faulty_legs")} for c in result.cycles]
         print(json.dumps({"board": board.name, "controller": controller.name, **info,
                           "started_unix_s": t_start, "cycles": cycles, "summary": result.summary}))
     else:
-        print(summary_line(result.summary, board, args))
+        print(summary_line(result.summary, board, args), file=lines_out)
     return result.exit_code
+
+
+def _where(path: str) -> str:
+    return "standard output" if path == "-" else os.path.abspath(path)
 
 
 def check_record(args) -> None:
@@ -212,7 +221,7 @@ def check_record(args) -> None:
     if args.telemetry and args.telemetry.lower().endswith(".mcap"):
         raise ValueError(f"--telemetry {args.telemetry}: the telemetry is JSON lines (polypod plot reads it); "
                          "for an MCAP file give --record FILE.mcap (with or without --telemetry)")
-    if args.record and not args.record.lower().endswith(".mcap"):
+    if args.record and args.record != "-" and not args.record.lower().endswith(".mcap"):
         raise ValueError(f"--record {args.record}: give a file ending in .mcap (Foxglove and PlotJuggler open "
                          "MCAP by its extension)")
     if args.record:

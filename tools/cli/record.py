@@ -1,0 +1,211 @@
+"""`polypod record`: what a user does with a recording of `run --record` after the run.
+
+  recover FILE       a file cut short (the process killed, the power lost) has no summary
+                     section, so indexed readers (PlotJuggler, Foxglove, `mcap info`)
+                     refuse it: every record up to the cut is read and written to a new,
+                     finished file. The writer fsyncs a chunk at each cycle's end, so what
+                     a cut loses is the running cycle at most.
+  export --ros2 FILE the standard messages of a recording as a ROS 2 user's tools read them
+                     (`ros2 bag`, rosbags): the `ros2` profile, CDR encoding, ROS 2 type
+                     names; the polypod channels without a ROS type travel as text
+                     (/cycle as std_msgs/String of its JSON, /log as rcl_interfaces/Log).
+"""
+from __future__ import annotations
+
+import json
+import sys
+
+from polypod.boards.files import STDOUT, Stream
+from polypod.cli.common import refuse_overwrite
+
+SEPARATOR = "=" * 80
+TIME = "builtin_interfaces/Time", "int32 sec\nuint32 nanosec"
+HEADER = "std_msgs/Header", "builtin_interfaces/Time stamp\nstring frame_id"
+TRANSFORM = [("geometry_msgs/TransformStamped", "std_msgs/Header header\nstring child_frame_id\n"
+                                                "geometry_msgs/Transform transform"), HEADER, TIME,
+             ("geometry_msgs/Transform", "geometry_msgs/Vector3 translation\ngeometry_msgs/Quaternion rotation"),
+             ("geometry_msgs/Vector3", "float64 x\nfloat64 y\nfloat64 z"),
+             ("geometry_msgs/Quaternion", "float64 x 0\nfloat64 y 0\nfloat64 z 0\nfloat64 w 1")]
+# topic -> (ROS 2 type, its definition, the types it uses)
+ROS2_TYPES = {
+    "/joint_states": ("sensor_msgs/msg/JointState", "std_msgs/Header header\nstring[] name\nfloat64[] position\n"
+                      "float64[] velocity\nfloat64[] effort", [HEADER, TIME]),
+    "/tf": ("tf2_msgs/msg/TFMessage", "geometry_msgs/TransformStamped[] transforms", TRANSFORM),
+    "/tf_static": ("tf2_msgs/msg/TFMessage", "geometry_msgs/TransformStamped[] transforms", TRANSFORM),
+    "/diagnostics": ("diagnostic_msgs/msg/DiagnosticArray", "std_msgs/Header header\n"
+                     "diagnostic_msgs/DiagnosticStatus[] status",
+                     [HEADER, TIME, ("diagnostic_msgs/DiagnosticStatus", "byte OK=0\nbyte WARN=1\nbyte ERROR=2\n"
+                                     "byte STALE=3\nbyte level\nstring name\nstring message\nstring hardware_id\n"
+                                     "diagnostic_msgs/KeyValue[] values"),
+                      ("diagnostic_msgs/KeyValue", "string key\nstring value")]),
+    "/robot_description": ("std_msgs/msg/String", "string data", []),
+    "/cycle": ("std_msgs/msg/String", "string data", []),
+    "/log": ("rcl_interfaces/msg/Log", "byte DEBUG=10\nbyte INFO=20\nbyte WARN=30\nbyte ERROR=40\nbyte FATAL=50\n"
+             "builtin_interfaces/Time stamp\nuint8 level\nstring name\nstring msg\nstring file\nstring function\n"
+             "uint32 line", [TIME]),
+}
+LOG_LEVELS = {1: 10, 2: 20, 3: 30, 4: 40, 5: 50}       # foxglove.Log's levels -> rcl_interfaces/Log's
+
+
+def register(sub) -> None:
+    p = sub.add_parser("record", help="recover a recording cut short, or export one for ROS 2",
+                       description="Work on a recording of `polypod run --record`: finish one a killed run left "
+                                   "without its summary (recover), or write its standard messages for ROS 2 "
+                                   "(export --ros2).")
+    verbs = p.add_subparsers(dest="verb", metavar="VERB")
+    verbs.required = True
+    r = verbs.add_parser("recover", help="write a finished copy of a recording cut short (a killed run's)")
+    r.add_argument("file", metavar="FILE.mcap", help="the recording a run killed or cut short left")
+    r.add_argument("--out", metavar="FILE", help="the finished file (default: FILE with .recovered.mcap)")
+    r.add_argument("--force", action="store_true", help="replace an --out file that is there")
+    r.set_defaults(func=recover)
+    e = verbs.add_parser("export", help="write a recording's standard messages as a ROS 2 MCAP file")
+    e.add_argument("--ros2", required=True, metavar="FILE.mcap", help="the recording to export")
+    e.add_argument("--out", metavar="FILE", help="the ROS 2 file (default: FILE with .ros2.mcap)")
+    e.add_argument("--force", action="store_true", help="replace an --out file that is there")
+    e.set_defaults(func=export_ros2)
+
+
+def _records(path: str):
+    """(records, whether it was cut): every whole record of an MCAP file, those inside
+    chunks included, up to the first that is cut short or damaged."""
+    from mcap.exceptions import McapError
+    from mcap.stream_reader import StreamReader
+    out = []
+    with open(path, "rb") as f:
+        if f.read(8)[:5] != b"\x89MCAP":
+            raise ValueError(f"{path} is not an MCAP file (no MCAP magic at its start); give a file of run --record")
+        f.seek(0)
+        try:
+            for record in StreamReader(f).records:
+                out.append(record)
+        except (McapError, EOFError, ValueError, OSError):      # the torn end
+            return out, True
+    return out, False
+
+
+def recover(args) -> int:
+    from mcap.records import Attachment, Channel, DataEnd, Footer, Header, Message, Metadata, Schema
+    from mcap.writer import CompressionType, Writer
+
+    from polypod.record import require
+    require()
+    out = args.out or _beside(args.file, ".recovered.mcap")
+    refuse_overwrite({"--out": out}, {"recording": args.file}, force=args.force)
+    records, cut = _records(args.file)
+    if not cut and any(isinstance(r, (DataEnd, Footer)) for r in records):
+        print(f"{args.file} is whole (it has its summary section): nothing to recover")
+        return 0
+    header = next((r for r in records if isinstance(r, Header)), None)
+    if header is None:
+        raise ValueError(f"{args.file} holds no MCAP header: nothing was recorded before the cut")
+    schemas, channels, messages = {}, {}, 0
+    f = Stream(out, binary=True)
+    try:
+        w = Writer(f, compression=CompressionType.ZSTD)
+        w.start(profile=header.profile, library=header.library)
+        for r in records:
+            if isinstance(r, Schema):
+                schemas[r.id] = w.register_schema(r.name, r.encoding, r.data)
+            elif isinstance(r, Channel) and (r.schema_id in schemas or r.schema_id == 0):
+                channels[r.id] = w.register_channel(r.topic, r.message_encoding, schemas.get(r.schema_id, 0),
+                                                    r.metadata)
+            elif isinstance(r, Message) and r.channel_id in channels:
+                w.add_message(channels[r.channel_id], r.log_time, r.data, r.publish_time, r.sequence)
+                messages += 1
+            elif isinstance(r, Metadata):
+                w.add_metadata(r.name, r.metadata)
+            elif isinstance(r, Attachment):
+                w.add_attachment(r.create_time, r.log_time, r.name, r.media_type, r.data)
+        w.finish()
+        f.sync()
+    finally:
+        f.close()
+    where = "its last record cut short" if cut else "without its summary section"
+    print(f"recovered {messages} messages on {len(channels)} channels of {args.file} ({where}) into {out}",
+          file=sys.stderr if out == STDOUT else sys.stdout)
+    return 0
+
+
+def export_ros2(args) -> int:
+    try:
+        from mcap.reader import make_reader
+        from mcap_ros1.decoder import DecoderFactory
+        from mcap_ros2.writer import Writer
+    except ImportError:
+        from polypod import install_hint
+        raise ValueError(f"export --ros2 needs the mcap, mcap-ros1-support and mcap-ros2-support packages: "
+                         f"{install_hint('ros2')}") from None
+    src = args.ros2
+    out = args.out or _beside(src, ".ros2.mcap")
+    refuse_overwrite({"--out": out}, {"recording": src}, force=args.force)
+    written: dict[str, int] = {}
+    from mcap.exceptions import McapError
+    with open(src, "rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        try:
+            whole = reader.get_summary() is not None
+        except McapError:
+            whole = False
+        if not whole:
+            raise ValueError(f"{src} has no summary section (a run cut short): polypod record recover {src} first, "
+                             "then export the recovered file")
+        o = Stream(out, binary=True)
+        w = Writer(o)
+        types = {topic: w.register_msgdef(name, _definition(text, used)) for topic, (name, text, used)
+                 in ROS2_TYPES.items()}
+        factory = DecoderFactory()
+        for schema, channel, message in reader.iter_messages(topics=list(ROS2_TYPES)):
+            if channel.message_encoding == "json":
+                decoded = json.loads(message.data)
+            else:
+                decoded = factory.decoder_for(channel.message_encoding, schema)(message.data)
+            w.write_message(channel.topic, types[channel.topic], _convert(channel.topic, decoded),
+                            message.log_time, message.publish_time)
+            written[channel.topic] = written.get(channel.topic, 0) + 1
+        w.finish()
+        o.sync()
+        o.close()
+    what = ", ".join(f"{n} {topic}" for topic, n in written.items())
+    print(f"exported {src} for ROS 2 into {out}: {what}", file=sys.stderr if out == STDOUT else sys.stdout)
+    return 0
+
+
+def _beside(path: str, suffix: str) -> str:
+    stem = path[:-5] if path.endswith(".mcap") else path
+    return stem + suffix
+
+
+def _definition(text: str, used) -> str:
+    return text + "".join(f"\n{SEPARATOR}\nMSG: {name}\n{body}" for name, body in used)
+
+
+def _stamp(t) -> dict:
+    sec, nsec = divmod(t.to_nsec(), 1_000_000_000)
+    return {"sec": sec, "nanosec": nsec}
+
+
+def _header(h) -> dict:
+    return {"stamp": _stamp(h.stamp), "frame_id": h.frame_id}
+
+
+def _convert(topic: str, m) -> dict:
+    """A decoded ROS 1 (or JSON) message of a recording as its ROS 2 type's fields."""
+    if topic == "/joint_states":
+        return {"header": _header(m.header), "name": list(m.name), "position": list(m.position),
+                "velocity": list(m.velocity), "effort": list(m.effort)}
+    if topic in ("/tf", "/tf_static"):
+        return {"transforms": [{"header": _header(t.header), "child_frame_id": t.child_frame_id, "transform": {
+            "translation": {k: getattr(t.transform.translation, k) for k in "xyz"},
+            "rotation": {k: getattr(t.transform.rotation, k) for k in "xyzw"}}} for t in m.transforms]}
+    if topic == "/diagnostics":
+        return {"header": _header(m.header), "status": [
+            {"level": s.level, "name": s.name, "message": s.message, "hardware_id": s.hardware_id,
+             "values": [{"key": v.key, "value": v.value} for v in s.values]} for s in m.status]}
+    if topic == "/robot_description":
+        return {"data": m.data}
+    if topic == "/cycle":
+        return {"data": json.dumps(m, separators=(",", ":"))}
+    return {"stamp": {"sec": m["timestamp"]["sec"], "nanosec": m["timestamp"]["nsec"]},       # /log
+            "level": LOG_LEVELS.get(m["level"], 0), "name": m["name"], "msg": m["message"], "file": m["file"],
+            "function": "", "line": m["line"]}
