@@ -175,6 +175,20 @@ def max_rate_hz(board, sync_read_xl: bool | None = None) -> float:
     return math.inf if total_ms <= 0 else BUS_SHARE * 1e3 / total_ms
 
 
+def budget_record(board, sync_read_xl: bool | None = None) -> dict:
+    """The budget as data (`polypod budget --json`)."""
+    rate = board.loop.rate_hz
+    worst = worst_tick_ms(board, sync_read_xl)
+    mx = max_rate_hz(board, sync_read_xl)
+    return {"board": board.name, "rate_hz": rate, "period_ms": 1e3 / rate,
+            "transactions": [{"bus": t.bus, "what": t.what.strip(), "bytes_out": t.bytes_out, "bytes_in": t.bytes_in,
+                              "time_ms": t.time_ms, "every_ticks": t.every_ticks}
+                             for t in transactions(board, sync_read_xl)],
+            "worst_tick_ms": worst, "worst_tick_total_ms": sum(worst.values()),
+            "max_rate_hz": None if math.isinf(mx) else mx, "bus_share": BUS_SHARE,
+            "read_allowance_ms": read_allowance_ms(board, sync_read_xl) if rate <= mx else None}
+
+
 def budget_table(board, sync_read_xl: bool | None = None) -> str:
     rate = board.loop.rate_hz
     lines = [f"bus budget of {board.name} at loop.rate_hz = {rate:g} (period {1e3 / rate:.2f} ms)",

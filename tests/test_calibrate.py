@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import json
 import os
 import sys
 
@@ -474,3 +475,20 @@ def test_check_once_shows_angles_contacts_and_health_and_writes_nothing(tmp_path
     assert rows["R3"][-1] == "CONTACT" and rows["L1"][-1] == "-"
     rows = {line.split()[0]: line for line in second.splitlines() if line.split()}
     assert "no reply" in rows["leg_lift_4"] and "75C" in rows["body_yaw_3"]
+
+
+@pytest.mark.slow
+def test_scan_json_lists_the_servos_the_duplicates_and_the_missing(tmp_path, b8, capsys):
+    servos = [s for s in servos_for_board(b8) if s.id != 23]
+    with DynamixelEmulator(servos + [ax12a(44, baud=57_600)]) as emu:     # a second ID 44, at another baud
+        path = emulator_board_file(tmp_path, emu.path, base="centipede8")
+        rc = cli(["scan", "--board", str(path), "--baud", "1000000", "--baud", "57600", "--max-id", "44",
+                  "--timeout-ms", "10", "--json"])
+    out = capsys.readouterr().out
+    got = json.loads(out)                                   # one JSON object, nothing else on stdout
+    assert rc == 1 and got["ok"] is False and len(got["ports"]) == 1
+    port = got["ports"][0]
+    assert port["device"] == emu.path and port["not_a_bus"] is None
+    assert port["missing"] == [{"joint": "leg_yaw_2", "id": 23}] and port["duplicate_ids"] == [44]
+    assert {"id": 44, "model": "AX-12A (model 12)", "protocol": 1, "baud": 57_600} in port["servos"]
+    assert sorted({s["id"] for s in port["servos"]}) == sorted(j.id for j in b8.joints if j.id != 23)

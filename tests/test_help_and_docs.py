@@ -121,7 +121,10 @@ def test_set_errors_name_set_and_telemetry_names_a_shipped_board_by_name_and_has
     assert header["board_sha256"] == shipped.board_sha256 and len(header["board_sha256"]) == 16
     mine = tmp_path / "mine.toml"
     assert main(["board", "copy", "centipede12", str(mine)]) == 0
-    assert main(["run", "--board", str(mine), "--cycles", "1", "--terrain", "flat", "--telemetry", str(tel)]) == 0
+    assert main(["run", "--board", str(mine), "--cycles", "1", "--terrain", "flat", "--telemetry", str(tel)]) == 2
+    assert "is there already: give another path, or --force to replace it" in capsys.readouterr().err
+    assert main(["run", "--board", str(mine), "--cycles", "1", "--terrain", "flat", "--telemetry", str(tel),
+                 "--force"]) == 0
     header = read_telemetry(str(tel))[0]
     assert header["board_path"] == str(mine) and header["board_sha256"] == shipped.board_sha256   # same content
 

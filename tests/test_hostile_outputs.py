@@ -6,6 +6,7 @@ The paths aimed at are the shipped centipede8 board and names of this test's own
 the package; should a refusal ever fail, the fixture puts the board back and removes what
 was created (and the test fails), so a regression cannot leave the checkout broken."""
 import importlib.util
+import json
 import os
 import shutil
 import tomllib
@@ -186,3 +187,57 @@ def test_board_copy_and_targets_never_write_through_a_link(tmp_path, capsys):
     assert "is a link" in capsys.readouterr().err and target.read_text() == "# someone else's file\n"
     assert main([*SWEEP, "--targets", str(link)]) == 2
     assert "is a link" in capsys.readouterr().err and link.is_symlink()
+
+
+QUICK_RUN = ["run", "--sim", "kinematic", "--terrain", "flat", "--cycles", "1", "--set", "gait.period_s=0.5"]
+
+
+@pytest.mark.parametrize("argv, option", [
+    (["urdf", "--board", "centipede8", "--out"], "--out"),
+    (QUICK_RUN + ["--telemetry"], "--telemetry"),
+    (QUICK_RUN + ["--record"], "--record"),
+    (["board", "copy", "centipede8"], "board copy"),
+])
+def test_a_file_that_is_there_is_replaced_only_with_force(tmp_path, capsys, argv, option):
+    there = tmp_path / ("there.mcap" if option == "--record" else "there.toml")
+    there.write_text("keep me\n")
+    assert main([*argv, str(there)]) == 2
+    err = capsys.readouterr().err
+    assert err == f"polypod: error: {option} {there} is there already: give another path, or --force to replace " \
+                  "it\n"
+    assert there.read_text() == "keep me\n"
+    assert main([*argv, str(there), "--force"]) == 0
+    assert there.read_bytes() != b"keep me\n" and there.stat().st_size > 100
+
+
+def test_results_are_extended_not_refused_and_two_outputs_on_standard_output_are(tmp_path, capsys):
+    from polypod.cli.common import refuse_overwrite
+    results = tmp_path / "trials.jsonl"
+    results.write_text("")
+    refuse_overwrite({"--results": str(results)}, {})          # a rerun runs only the missing trials
+    for argv, said in ((QUICK_RUN + ["--telemetry", "-", "--record", "-"], "--telemetry and --record are both -"),
+                       (QUICK_RUN + ["--telemetry", "-", "--json"], "--telemetry and --json are both -"),
+                       (QUICK_RUN + ["--video", "-"], "--video -: a video file is written with seeks"),
+                       (SWEEP + ["--results", "-"], "--results -: this option needs a path")):
+        assert main(argv) == 2
+        err = capsys.readouterr().err
+        assert err.startswith(f"polypod: error: {said}") and err.count("\n") == 1, err
+
+
+def test_telemetry_and_a_recording_to_standard_output(tmp_path):
+    import subprocess
+    import sys
+    out = subprocess.run([sys.executable, "-m", "polypod", *QUICK_RUN, "--telemetry", "-"], capture_output=True,
+                         text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    lines = [json.loads(line) for line in out.stdout.splitlines()]        # nothing but the telemetry's lines
+    assert [r["type"] for r in lines][0] == "header" and lines[-1]["type"] == "summary"
+    assert "summary: 1 cycle" in out.stderr and "written to standard output" in out.stderr
+    rec = subprocess.run([sys.executable, "-m", "polypod", *QUICK_RUN, "--record", "-"], capture_output=True,
+                         timeout=120)
+    assert rec.returncode == 0, rec.stderr
+    (tmp_path / "piped.mcap").write_bytes(rec.stdout)
+    from mcap.reader import make_reader
+    with open(tmp_path / "piped.mcap", "rb") as f:            # a pipe takes no seeks: still a whole, indexed file
+        summary = make_reader(f).get_summary()
+    assert summary.chunk_indexes and summary.statistics.message_count > 100

@@ -405,3 +405,22 @@ def test_the_sdks_baud_rates_are_what_polypod_says():
     rates = {9_600, 19_200, 38_400, 57_600, 115_200, 200_000, 230_400, 250_000, 400_000, 460_800, 500_000, 576_000,
              921_600, 1_000_000, 1_152_000, 1_500_000, 2_000_000, 2_500_000, 3_000_000, 3_500_000, 4_000_000, 4_500_000}
     assert {b for b in rates if port.getCFlagBaud(b) > 0} == SDK_BAUDS
+
+
+@pytest.mark.slow
+def test_info_dump_and_read_as_json(bus, capsys):
+    import json
+    bus.servo(13).hardware_error = 0x20                       # overload
+    assert servo(bus, "info", "--id", "13", "--json") == 1
+    info = json.loads(capsys.readouterr().out)
+    assert (info["id"], info["model"], info["protocol"], info["baud_bps"]) == (13, "AX-12A", 1, 1_000_000)
+    assert info["present_ticks"] == 512 and info["present_deg"] == 0.0 and info["torque_on"] is False
+    assert info["voltage_v"] == 12.0 and info["errors"] == ["overload"] and info["limits_ticks"] == [0, 1023]
+    assert servo(bus, "dump", "--id", "11", "--json") == 0
+    dump = json.loads(capsys.readouterr().out)
+    rows = {r["item"]: r for r in dump["items"]}
+    assert rows["operating_mode"] == {"addr": 11, "item": "operating_mode", "area": "EEPROM", "access": "RW",
+                                      "raw": 3, "value": 3, "meaning": "position", "factory": 3}
+    assert servo(bus, "read", "present_voltage", "--id", "13", "--json") == 0
+    assert json.loads(capsys.readouterr().out) == {"id": 13, "item": "present_voltage", "addr": 42, "value": 120,
+                                                   "shown": "120 (12 V)"}

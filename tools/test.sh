@@ -4,10 +4,11 @@
 #   chromium, chromium-driver                  the live page's browser test
 #   libegl1 libegl-mesa0 libgl1-mesa-dri libopengl0   MuJoCo's offscreen renderer (MUJOCO_GL=egl)
 #   debootstrap systemd-container              the unit under a real systemd (tests/test_systemd.py)
+#   zsh                                        shell completion (tests/test_completion.py)
 # and, from the npm registry, the official Foxglove WebSocket client (tests/foxglove_client).
 set -euo pipefail
 cd "$(dirname "$0")/.."
-PACKAGES=(chromium chromium-driver libegl1 libegl-mesa0 libgl1-mesa-dri libopengl0 debootstrap systemd-container)
+PACKAGES=(chromium chromium-driver libegl1 libegl-mesa0 libgl1-mesa-dri libopengl0 debootstrap systemd-container zsh)
 missing=()
 for p in "${PACKAGES[@]}"; do
     dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import math
 import os
+import sys
 import time
 
 from polypod.hal.interfaces import CONTACT, NO_CONTACT
@@ -154,8 +155,13 @@ class Recorder:
         if self.snapshot_path:
             import imageio.v2 as iio
             # no cycle completed (a stop in the first): the last pose
-            iio.imwrite(self.snapshot_path, self._snapshot if self._snapshot is not None else self.draw(self.t_s))
-            out.append(self.snapshot_path)
+            image = self._snapshot if self._snapshot is not None else self.draw(self.t_s)
+            if self.snapshot_path == "-":
+                sys.stdout.buffer.write(iio.imwrite("<bytes>", image, extension=".png"))
+                sys.stdout.buffer.flush()
+            else:
+                iio.imwrite(self.snapshot_path, image)
+                out.append(self.snapshot_path)
         self.painter.close()
         return out
 

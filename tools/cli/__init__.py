@@ -15,7 +15,8 @@ COMMANDS = ("polypod.cli.run", "polypod.cli.gait", "polypod.cli.budget", "polypo
             "polypod.cli.plot", "polypod.cli.model", "polypod.cli.service", "polypod.cli.calibrate", "polypod.cli.doctor",
             "polypod.cli.emulate", "polypod.cli.servo", "polypod.cli.board",
             "polypod.cli.sim_study", "polypod.cli.live", "polypod.cli.mjcf", "polypod.cli.urdf", "polypod.cli.identify",
-            "polypod.cli.surrogate", "polypod.cli.record")
+            "polypod.cli.surrogate", "polypod.cli.record",
+            "polypod.cli.completion")
 # Every command's exit codes (README, "Exit codes"), here where nothing need be imported
 # first; a walk's own two are the firmware's: 0 done (EXIT_OK) and 3 a fault, stopped
 # safely (EXIT_FAULT), in firmware/runtime.py.

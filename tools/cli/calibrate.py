@@ -181,18 +181,27 @@ def scan_cmd(args) -> int:
             mine = {b.name for b in used if os.path.realpath(b.device) == os.path.realpath(device)}
             # a port that is none of the board's buses (the adapter plugged in elsewhere): all its servos
             targets.append((device, [j for j in board.joints if j.bus in mine or not mine]))
-    code = 0
+    code, ports = 0, []
     for device, expected in targets:
         try:
-            code = max(code, _scan_port(args, device, expected, several=len(targets) > 1))
+            port_code, record = _scan_port(args, device, expected, several=len(targets) > 1)
+            code = max(code, port_code)
+            ports.append(record)
         except HalConfigError as e:
             if args.port or board is not None:
                 raise
             print(f"{device}: not scanned: {e}", file=sys.stderr)     # every port: one that will not open
+            ports.append({"device": device, "error": str(e)})
+    if args.json:
+        from polypod.cli.common import print_json
+        print_json({"ok": code == 0, "ports": ports})
     return code
 
 
-def _scan_port(args, device: str, expected: list, several: bool) -> int:
+def _scan_port(args, device: str, expected: list, several: bool) -> tuple[int, dict]:
+    """(exit code, the port's record for --json: device, servos, not_a_bus, duplicate_ids,
+    missing); the text lines are printed unless --json."""
+    say = (lambda *a, **k: None) if args.json else print
     lat = _latency(device, 1.0)
     if lat > 1.0:
         print(f"note: {device}: USB latency timer is {lat:g} ms, the scan waits that long per ping; "
@@ -221,30 +230,35 @@ def _scan_port(args, device: str, expected: list, several: bool) -> int:
         print("not scanned (dynamixel-sdk cannot set them): " + ", ".join(f"{b} bps" for b in sorted(set(skipped))),
               file=sys.stderr)
     if several:
-        print(f"{device}:")
+        say(f"{device}:")
     bogus = not_a_bus(found, len(ids))
     if bogus:
-        print(f"{device}: {bogus}: nothing listed; check that it is the servos' adapter and its wiring")
-        return 1
+        say(f"{device}: {bogus}: nothing listed; check that it is the servos' adapter and its wiring")
+        return 1, {"device": device, "servos": [], "not_a_bus": bogus, "duplicate_ids": [], "missing": []}
     missing = [j for j in expected if not any(f.id == j.id for f in found)]
     if not found:
-        print(f"no servo answered on {device}: check the servos' power (the U2D2 does not supply it), "
-              "the cable, and that each servo's LED blinks at power-on")
+        say(f"no servo answered on {device}: check the servos' power (the U2D2 does not supply it), "
+            "the cable, and that each servo's LED blinks at power-on")
     else:
-        print(f"{'ID':>3}  {'model':<26} {'protocol':<9} {'baud':>8}")
+        say(f"{'ID':>3}  {'model':<26} {'protocol':<9} {'baud':>8}")
         for f in sorted(found, key=lambda f: (f.id, f.protocol, f.baud)):
-            print(f"{f.id:>3}  {f.model:<26} {f.protocol}.0{'':<6} {f.baud:>8}")
+            say(f"{f.id:>3}  {f.model:<26} {f.protocol}.0{'':<6} {f.baud:>8}")
     twins = sorted({f.id for f in found if f.duplicate})
     for i in twins:
-        print(duplicate_text(i) + "; connect them one at a time and renumber with polypod calibrate set-id")
+        say(duplicate_text(i) + "; connect them one at a time and renumber with polypod calibrate set-id")
     dup = {i: fs for i, fs in duplicates(found).items() if i not in twins}
     for i, fs in sorted(dup.items()):
-        print(f"ID {i} answers as " + " and as ".join(f.where() for f in fs) + ": two servos have one ID; "
-              "connect them one at a time and renumber with polypod calibrate set-id")
+        say(f"ID {i} answers as " + " and as ".join(f.where() for f in fs) + ": two servos have one ID; "
+            "connect them one at a time and renumber with polypod calibrate set-id")
     if missing:
-        print(f"not found on {device}, of board {args.board}: " + ", ".join(f"{j.name} (ID {j.id})" for j in missing)
-              + ": check their cables and power (polypod doctor --board " + args.board + ")")
-    return 1 if dup or twins or missing or not found else 0
+        say(f"not found on {device}, of board {args.board}: " + ", ".join(f"{j.name} (ID {j.id})" for j in missing)
+            + ": check their cables and power (polypod doctor --board " + args.board + ")")
+    record = {"device": device, "not_a_bus": None,
+              "servos": [{"id": f.id, "model": f.model, "protocol": f.protocol, "baud": f.baud}
+                         for f in sorted(found, key=lambda f: (f.id, f.protocol, f.baud))],
+              "duplicate_ids": sorted(set(twins) | set(dup)),
+              "missing": [{"joint": j.name, "id": j.id} for j in missing]}
+    return (1 if dup or twins or missing or not found else 0), record
 
 
 # ---------------------------------------------------------------- set-id
@@ -803,6 +817,8 @@ def register(sub) -> None:
                    help="only this baud (repeatable): one a servo can have, " + ", ".join(map(str, SERVO_BAUDS)))
     s.add_argument("--protocol", type=int, choices=(1, 2), action="append", default=None,
                    help="only this protocol (repeatable)")
+    from polypod.cli.common import add_json_option
+    add_json_option(s, "ok, ports: device, servos (id, model, protocol, baud), duplicate_ids, missing")
     s.add_argument("--max-id", type=_id_type, default=253, metavar="0..253",
                    help="highest ID to ping (default 253)")
     s.add_argument("--timeout-ms", type=TIMEOUT_MS, default=None,

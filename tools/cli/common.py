@@ -181,6 +181,34 @@ def setup_logging(level: str = "info", cycles_to_stderr: bool = False) -> loggin
     return log
 
 
+def add_json_option(p, what: str = "") -> None:
+    p.add_argument("--json", action="store_true",
+                   help="print one JSON object instead of the text" + (f" ({what})" if what else "")
+                        + "; its shape: docs/command-line.md")
+
+
+def print_json(value) -> None:
+    import json
+    print(json.dumps(value, allow_nan=False, default=str))
+
+
+def add_log_options(p, quiet_help: str = "only warnings and errors", group=None):
+    """-q/--quiet and -v/--verbose (debug lines too), exclusive of each other (and of the
+    options already in `group`); `log_level(args)` reads them."""
+    g = group or p.add_mutually_exclusive_group()
+    g.add_argument("-q", "--quiet", action="store_true", help=quiet_help)
+    g.add_argument("-v", "--verbose", action="store_true", help="debug lines too")
+    return g
+
+
+def log_level(args, default: str = "info", quiet: str = "warning") -> str:
+    if getattr(args, "quiet", False):
+        return quiet
+    if getattr(args, "verbose", False):
+        return "debug"
+    return getattr(args, "log_level", None) or default
+
+
 def add_force_option(p) -> None:
     p.add_argument("--force", action="store_true", help="replace an output file that is there (else refused)")
 

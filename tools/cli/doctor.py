@@ -18,7 +18,7 @@ from pathlib import Path
 
 from polypod.boards import read_calibration
 from polypod.cli import EXIT_PROBLEM
-from polypod.cli.common import add_board_options, argparse_hidden
+from polypod.cli.common import add_board_options, add_json_option, argparse_hidden, print_json
 from polypod.hal.dynamixel_scan import answer, combos, duplicate_text, find, patient
 
 
@@ -356,12 +356,17 @@ def doctor(args) -> int:
         findings += budget_findings(board)
         findings += realtime_findings(board, args.sysfs_root)
         findings += memory_findings()
+    problems = sum(f.level == "FAIL" for f in findings)
+    skips = sum(f.level == "skip" for f in findings)
+    if args.json:
+        print_json({"board": board.name if board is not None else None, "ready": not problems, "problems": problems,
+                    "skipped": skips, "findings": [{"level": f.level, "what": f.what, "fix": f.fix or None}
+                                                   for f in findings]})
+        return EXIT_PROBLEM if problems else 0
     for f in findings:
         print(f"{f.level:<5} {f.what}")
         if f.fix:
             print(f"      fix: {f.fix}")
-    problems = sum(f.level == "FAIL" for f in findings)
-    skips = sum(f.level == "skip" for f in findings)
     not_run = f", {skips} check{'s' if skips != 1 else ''} skipped" if skips else ""
     print(f"doctor: {problems} problem{'s' if problems != 1 else ''}{not_run}" if problems else "doctor: ready to walk")
     return EXIT_PROBLEM if problems else 0
@@ -373,6 +378,7 @@ def register(sub) -> None:
                                    "Exit 1 while any remains.")
     add_board_options(p, default=None)
     p.add_argument("--sysfs-root", default="/sys", help=argparse_hidden())
+    add_json_option(p, "board, ready, problems, skipped, findings: level, what, fix")
     p.set_defaults(func=doctor)
 
 

@@ -8,7 +8,8 @@ import math
 import os
 import sys
 
-from polypod.cli.common import add_study_options, board_files, number, refuse_overwrite, setup_logging
+from polypod.cli.common import (add_log_options, add_study_options, board_files, log_level, number, refuse_overwrite,
+                                setup_logging, stdout_taken)
 from polypod.lab import experiments as lab
 
 JSON_HELP = ("print one JSON object: experiment, sim (hardware on the robot, with board), trials (per condition "
@@ -55,10 +56,11 @@ def register(sub) -> None:
                    help="with --hardware: read each trial's displacement from this CSV (header time_s,x_m; one "
                         "row per sample of the trial just walked, written after each trial) instead of typing it")
     p.add_argument("--targets", default=None, metavar="TOML",
-                   help="av-sweep: also write its open-loop results as a targets file for `polypod identify TOML`")
+                   help="av-sweep: also write its open-loop results as a targets file for `polypod identify TOML` "
+                        "(- for standard output)")
     p.add_argument("--json", action="store_true", help=JSON_HELP)
-    p.add_argument("--plot", default=None, metavar="PNG", help="also draw the results into this PNG file")
-    p.add_argument("--quiet", action="store_true", help="no progress on stderr (on the robot: no cycle lines)")
+    p.add_argument("--plot", default=None, metavar="PNG", help="also draw the results into this PNG file (- for standard output)")
+    add_log_options(p, "no progress on stderr (on the robot: no cycle lines)")
     p.set_defaults(func=experiment)
 
 
@@ -101,7 +103,8 @@ def experiment(args) -> int:
         raise ValueError(f"--targets: identify's targets are open-loop results, which av-sweep measures, not "
                          f"{args.name}; drop --targets or run av-sweep")
     robot_file = lab.robot_spec(args.robot)[0] if args.robot else None
-    refuse_overwrite({"--plot": args.plot, "--results": args.results, "--targets": args.targets},
+    refuse_overwrite({"--plot": args.plot, "--results": args.results, "--targets": args.targets,
+                      "--json": "-" if args.json else None},
                      {"terrain file": args.terrain_file, "--robot file": robot_file, "tracking file": args.tracking,
                       **(board_files(args.board) if args.board else {})}, force=args.force)
     setup = lab.Setup(args.name, sim=sim, trials=trials, cycles=args.cycles, seed=args.seed,
@@ -135,18 +138,18 @@ def experiment(args) -> int:
         write_atomic(args.targets, lab.targets(setup, source))
     if args.plot:
         lab.plot(rows, args.name, args.plot)
+    out = sys.stderr if args.json or stdout_taken(args.plot, args.targets) else sys.stdout
     if args.json:
         where = {"board": args.board} if board else {}
         print(json.dumps({"experiment": args.name, "sim": sim, **where, "trials": trials,
                           "rows": [_jsonable(r) for r in rows]}))
     else:
         where = f"on the robot, board {board.name}" if board else f"{sim} simulator"
-        print(f"experiment {args.name} ({where}, {trials} trials per condition)")
-        print(lab.format_table(rows))
-    out = sys.stderr if args.json else sys.stdout
-    if args.targets:
+        print(f"experiment {args.name} ({where}, {trials} trials per condition)", file=out)
+        print(lab.format_table(rows), file=out)
+    if args.targets and args.targets != "-":
         print(f"targets written to {os.path.abspath(args.targets)} (polypod identify {args.targets})", file=out)
-    if args.plot:
+    if args.plot and args.plot != "-":
         print(f"plot written to {os.path.abspath(args.plot)}", file=out)
     return 0
 
@@ -161,7 +164,7 @@ def _on_the_robot(args, setup):
     check_rate(board)
     setup.legs = _board_legs(args, board)
     setup.boards = {setup.legs[0]: args.board}
-    log = setup_logging("warning" if args.quiet else "info", cycles_to_stderr=True)
+    log = setup_logging(log_level(args), cycles_to_stderr=True)
     setup.executor = OnTheRobot(log, setup.trials, setup.seed, args.tracking, auto=args.prompts == "auto")
     return board
 

@@ -179,7 +179,7 @@ def handler(args) -> int:
 
 
 def register(subparsers) -> None:
-    from polypod.cli.common import number
+    from polypod.cli.common import add_log_options, number
     from polypod.lab.identify import PAPER_TARGETS
     p = subparsers.add_parser("identify", help="robots of the design space consistent with observations",
                               description=__doc__.split("\n\n")[1])
@@ -196,7 +196,7 @@ def register(subparsers) -> None:
                    help="standard errors a statistic may miss by, 0..100 (default 2)")
     p.add_argument("--from", dest="from_dir", default=None, metavar="DIR",
                    help="judge the trial rows of an earlier sim-study sample --out DIR instead of walking")
-    p.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    add_log_options(p, "no progress on stderr")
     add_sample_arguments(p)
     from polypod.cli.common import add_study_options
     add_study_options(p)

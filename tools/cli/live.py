@@ -33,10 +33,11 @@ import secrets
 import signal
 import socket
 import struct
+import sys
 import time
 from importlib import resources
 
-from polypod.cli.common import number
+from polypod.cli.common import add_log_options, log_level, number
 from polypod.firmware.publish import MAX_MESSAGE_BYTES, SERVICE_SOCKET, default_socket_path
 from polypod.live_gate import Gate, peer_refusal
 from polypod.live_hub import MAX_CLIENTS, Client, Hub, log
@@ -70,6 +71,7 @@ def register(sub) -> None:
                         "panel; the foxglove extra)")
     p.add_argument("--foxglove-port", type=number(1, 65535, integer=True), default=8765, metavar="N",
                    help="WebSocket port of --foxglove, 1..65535 (default 8765, Foxglove's)")
+    add_log_options(p, "only errors on stderr (default: warnings too)")
     p.set_defaults(func=live)
 
 
@@ -420,6 +422,11 @@ async def serve_foxglove(args) -> None:
 
 
 def live(args) -> int:
+    handler = logging.StreamHandler(sys.stderr)          # polypod live's lines as they are, no level prefix
+    handler.setFormatter(logging.Formatter("%(message)s"))
+    log.handlers[:] = [handler]
+    log.propagate = False
+    log.setLevel(log_level(args, default="warning", quiet="error").upper())
     if args.foxglove:
         try:
             import foxglove  # noqa: F401

@@ -9,7 +9,7 @@ import signal
 import sys
 import time
 
-from polypod.cli.common import add_board_options, add_force_option, board_inputs, load, number, refuse_overwrite, setup_logging, stdout_taken
+from polypod.cli.common import add_board_options, add_force_option, add_log_options, board_inputs, log_level, load, number, refuse_overwrite, setup_logging, stdout_taken
 
 DEFAULT_TERRAIN = "rugose:0.32"
 MAX_CYCLES = 10_000     # a bounded run keeps every cycle record in memory; longer: 0 (until stopped)
@@ -57,8 +57,10 @@ def register(sub) -> None:
                         "/tmp/polypod-UID/live.sock; off = none)")
     p.add_argument("--json", action="store_true", help="print one JSON object (cycles, summary) instead of lines")
     add_force_option(p)
-    p.add_argument("--log-level", default="info", choices=("debug", "info", "warning", "error"),
-                   help="least severe log line printed (default info: one line a cycle)")
+    levels = p.add_mutually_exclusive_group()
+    levels.add_argument("--log-level", default="info", choices=("debug", "info", "warning", "error"),
+                        help="least severe log line printed (default info: one line a cycle)")
+    add_log_options(p, "only warnings and errors (no cycle lines): --log-level warning", group=levels)
     p.set_defaults(func=run)
 
 
@@ -153,7 +155,7 @@ def run(args) -> int:
                                                               "cannot take"})
     lines_out = sys.stderr if args.json or stdout_taken(args.telemetry, args.record, args.snapshot) else sys.stdout
     check_live_socket(args)
-    log = setup_logging(args.log_level, cycles_to_stderr=lines_out is sys.stderr)
+    log = setup_logging(log_level(args), cycles_to_stderr=lines_out is sys.stderr)
     controller = make_controller(board, args.controller)
     video.prepare(args)
     hal = build(args, board)

@@ -86,6 +86,8 @@ def register(sub) -> None:
     s = ssub.add_parser("status", help="is the service running, on which board, why did it last stop",
                         description="Whether polypod.service is active, its board, its restarts and the last stop "
                                     "reason from the journal. Exit 0 when active, 1 when not.")
+    from polypod.cli.common import add_json_option
+    add_json_option(s, "unit, installed, active, state, restarts, board, last_stop")
     s.set_defaults(func=status_cmd)
 
 
@@ -421,6 +423,11 @@ def uninstall(root: Path, real: bool = False, virtual_only: bool = False, purge:
 
 # ---------------------------------------------------------------- status
 def status_cmd(args) -> int:
+    if args.json:
+        from polypod.cli.common import print_json
+        record = status_record()
+        print_json(record)
+        return 0 if record["active"] else 1
     lines, active = status()
     for line in lines:
         print(line)
@@ -441,8 +448,10 @@ def _env_board(path: Path) -> str | None:
     return value
 
 
-def status() -> tuple[list[str], bool]:
-    """Lines for the operator and whether the service is active."""
+def status_record() -> dict:
+    """The service's state (`service status --json`): unit, installed, active, state,
+    substate, since, main_pid, restarts, result, exit_status, board, virtual, last_stop
+    (reason and at, or none and why)."""
     if not shutil.which("systemctl"):
         raise InstallError("systemctl not found: the service runs under systemd")
     props = {}
@@ -452,24 +461,38 @@ def status() -> tuple[list[str], bool]:
         key, _, value = line.partition("=")
         props[key] = value
     if props.get("LoadState") != "loaded":
-        return [f"{UNIT_NAME}: not installed (sudo polypod service install --board B)"], False
-    active = props.get("ActiveState") == "active"
-    state = f"{props.get('ActiveState')} ({props.get('SubState')})"
-    if active:
-        state += f" since {props.get('ActiveEnterTimestamp')}, main PID {props.get('MainPID')}"
-    else:
-        state += f", result {props.get('Result')}, last exit status {props.get('ExecMainStatus')}"
-    lines = [f"{UNIT_NAME}: {state}, {props.get('NRestarts', '0')} automatic restarts"]
+        return {"unit": UNIT_NAME, "installed": False, "active": False}
     virtual = Path("/", ETC_POLYPOD, VIRTUAL_ENV)
-    board = _env_board(virtual) or _env_board(Path("/", ETC_POLYPOD, ENV_NAME))
-    lines.append(f"board: {board or 'not set in /etc/polypod/polypod.env'}"
-                 + (" (the virtual robot, polypod-virtual.service)" if virtual.exists() else ""))
-    lines.append("last stop: " + last_stop())
-    return lines, active
+    number = lambda key: int(props[key]) if props.get(key, "").isdigit() else None
+    return {"unit": UNIT_NAME, "installed": True, "active": props.get("ActiveState") == "active",
+            "state": props.get("ActiveState"), "substate": props.get("SubState"),
+            "since": props.get("ActiveEnterTimestamp") or None, "main_pid": number("MainPID"),
+            "restarts": number("NRestarts") or 0, "result": props.get("Result"), "exit_status": number("ExecMainStatus"),
+            "board": _env_board(virtual) or _env_board(Path("/", ETC_POLYPOD, ENV_NAME)),
+            "virtual": virtual.exists(), "last_stop": last_stop()}
 
 
-def last_stop() -> str:
-    """The stop reason of the last run that ended, from its summary line in the journal."""
+def status() -> tuple[list[str], bool]:
+    """Lines for the operator and whether the service is active."""
+    r = status_record()
+    if not r["installed"]:
+        return [f"{UNIT_NAME}: not installed (sudo polypod service install --board B)"], False
+    state = f"{r['state']} ({r['substate']})"
+    if r["active"]:
+        state += f" since {r['since']}, main PID {r['main_pid']}"
+    else:
+        state += f", result {r['result']}, last exit status {r['exit_status']}"
+    lines = [f"{UNIT_NAME}: {state}, {r['restarts']} automatic restarts",
+             f"board: {r['board'] or 'not set in /etc/polypod/polypod.env'}"
+             + (" (the virtual robot, polypod-virtual.service)" if r["virtual"] else "")]
+    stop = r["last_stop"]
+    lines.append("last stop: " + (f"{stop['reason']} (at {stop['at']})" if stop["reason"] else stop["none"]))
+    return lines, r["active"]
+
+
+def last_stop() -> dict:
+    """The stop reason of the last run that ended and when, from its summary line in the
+    journal; or why there is none."""
     done = _run(["journalctl", "-u", UNIT_NAME, "-o", "short-iso", "--no-pager", "-n", "2000"], check=False)
     when, reason = None, None
     for line in done.stdout.splitlines():
@@ -477,9 +500,10 @@ def last_stop() -> str:
         if m:
             when, reason = m.groups()
     if reason is None:
-        return "none in the journal (journalctl -u polypod)" if done.returncode == 0 else \
-            f"the journal cannot be read ({_clip((done.stderr or '').strip()) or 'journalctl failed'})"
-    return f"{_clip(reason)} (at {when})"
+        return {"reason": None, "at": None, "none": "none in the journal (journalctl -u polypod)"
+                if done.returncode == 0 else
+                f"the journal cannot be read ({_clip((done.stderr or '').strip()) or 'journalctl failed'})"}
+    return {"reason": _clip(reason), "at": when}
 
 
 def _clip(text: str) -> str:

@@ -31,7 +31,7 @@ import time
 
 from polypod.cli import calibrate
 from polypod.cli.calibrate import SERVO_BAUDS, Prompt, _id_type, _latency
-from polypod.cli.common import number
+from polypod.cli.common import add_json_option, number, print_json
 from polypod.hal.dynamixel_servo import LIMIT_ITEMS, Servo, ServoError, baud_text, decode, unit_of
 
 DEFAULT_SPEED_DEG_S = 30.0
@@ -211,6 +211,20 @@ def info_cmd(servo: Servo, args) -> int:
         rows.insert(4, ("operating mode", m.operating_modes.get(r("operating_mode"), str(r("operating_mode")))))
     if servo.joint is not None:
         rows.append(("board", servo.joint_limits()))
+    if args.json:
+        print_json({"id": servo.id, "model": m.product, "model_number": r("model_number"),
+                    "firmware": r("firmware_version"), "protocol": servo.protocol, "baud": r("baud_rate"),
+                    "baud_bps": next((bps for bps, c in m.baud_codes.items() if c == r("baud_rate")), None),
+                    "return_delay_us": 2 * r("return_delay_time"),
+                    "operating_mode": m.operating_modes.get(r("operating_mode"), r("operating_mode"))
+                    if m.protocol == 2 else None,
+                    "limits_ticks": [lo, hi], "limits_deg": [servo.deg(lo), servo.deg(hi)],
+                    "present_ticks": role("present"), "present_deg": servo.deg(role("present")),
+                    "torque_on": bool(r("torque_enable")), "voltage_v": volt / 10,
+                    "voltage_limits_v": [r("min_voltage_limit") / 10, r("max_voltage_limit") / 10],
+                    "temperature_c": r("present_temperature"), "temperature_limit_c": r("temperature_limit"),
+                    "errors": list(errors), "joint": servo.joint.name if servo.joint is not None else None})
+        return 1 if errors else 0
     for k, v in rows:
         print(f"{k:<15}{v}")
     return 1 if errors else 0
@@ -224,6 +238,15 @@ def dump_cmd(servo: Servo, args) -> int:
         items = [it for it in servo.table.values() if it.eeprom == area]
         raw.update(zip((it.name for it in items), servo.read_raw(items)))
     factory = servo.model.defaults
+    if args.json:
+        items = []
+        for it in servo.table.values():
+            value = decode(it, raw[it.name])
+            items.append({"addr": it.addr, "item": it.name, "area": "EEPROM" if it.eeprom else "RAM",
+                          "access": "RW" if it.writable else "R", "raw": raw[it.name], "value": value,
+                          "meaning": servo.meaning(it, value), "factory": factory.get(it.name)})
+        print_json({"id": servo.id, "model": servo.model.product, "protocol": servo.protocol, "items": items})
+        return 0
     print(f"{servo.where()}: control table")
     print(f"{'addr':>4}  {'item':<24} {'area':<6} {'access':<6} {'raw':>10}  value")
     for it in servo.table.values():
@@ -236,7 +259,11 @@ def dump_cmd(servo: Servo, args) -> int:
 
 def read_cmd(servo: Servo, args) -> int:
     it = servo.item(args.item)
-    print(f"{it.name} = {servo.shown(it, servo.read(it.name))}")
+    value = servo.read(it.name)
+    if args.json:
+        print_json({"id": servo.id, "item": it.name, "addr": it.addr, "value": value, "shown": servo.shown(it, value)})
+        return 0
+    print(f"{it.name} = {servo.shown(it, value)}")
     return 0
 
 
@@ -551,10 +578,13 @@ def register(sub) -> None:
         a.add_argument("--yes", action="store_true", help="do not ask for confirmation")
         a.add_argument("--force", action="store_true", help=what)
     action("ping", ping_cmd, "does it answer: model, protocol, baud")
-    action("info", info_cmd, "model, firmware, baud, limits, position and health (exit 1 on a hardware error)")
-    action("dump", dump_cmd, "the whole control table: address, item, area, access, raw value and its meaning")
+    a = action("info", info_cmd, "model, firmware, baud, limits, position and health (exit 1 on a hardware error)")
+    add_json_option(a, "id, model, firmware, baud, limits, position, voltage, temperature, errors")
+    a = action("dump", dump_cmd, "the whole control table: address, item, area, access, raw value and its meaning")
+    add_json_option(a, "id, model, protocol, items: addr, item, area, access, raw, value, meaning, factory")
     a = action("read", read_cmd, "read one control-table item by name (angles: ticks and deg from the centre)")
     a.add_argument("item", help="the item's name, e.g. present_voltage or 'Goal Position'")
+    add_json_option(a, "id, item, addr, value, shown")
     a = action("write", write_cmd, "write one control-table item by name, checked against the table first; "
                                    "EEPROM items and the status return level are shown old -> new and confirmed")
     a.add_argument("item", help="the item's name, e.g. led")

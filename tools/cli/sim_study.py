@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 
-from polypod.cli.common import add_study_options, board_files, number, refuse_overwrite
+from polypod.cli.common import add_log_options, add_study_options, board_files, number, refuse_overwrite
 
 
 def register(subparsers) -> None:
@@ -24,7 +24,7 @@ def register(subparsers) -> None:
     params = sub.add_parser("params", help="speed and gamma against A_v, parameter by parameter",
                             description=sim_study.__doc__.split("\n\n")[1])
     _walk_options(params, seeds=20)
-    params.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    add_log_options(params, "no progress on stderr")
     add_study_options(params)
     params.set_defaults(func=params_cmd)
 
@@ -55,7 +55,7 @@ def register(subparsers) -> None:
     sample.add_argument("--cycles", type=number(0, 1000, lo_open=True), default=3.0,
                         help="gait cycles per trial, > 0 and <= 1000 (default 3)")
     sample.add_argument("--a-v", default="", help="comma-separated increasing A_v in degrees from 0 (default 0,20,40)")
-    sample.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    add_log_options(sample, "no progress on stderr")
     add_sample_arguments(sample)
     add_study_options(sample)
     sample.set_defaults(func=sample_cmd)

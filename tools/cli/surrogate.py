@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 import sys
 
-from polypod.cli.common import number, refuse_overwrite
+from polypod.cli.common import add_log_options, number, refuse_overwrite
 from polypod.lab import surrogate
 from polypod.lab.surrogate import agreement, identify, identify_table, markdown, write_identified
 
@@ -50,5 +50,5 @@ def register(sub) -> None:
     p.add_argument("--workers", type=number(1, 1024, integer=True), default=None,
                    help="processes, 1..1024 (default: all cores)")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of the tables")
-    p.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    add_log_options(p, "no progress on stderr")
     p.set_defaults(func=handler)

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import json
 import math
+import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -408,7 +409,7 @@ def plot(rows: list[dict], name: str, path: str) -> None:
     if swept:
         ax_g.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.02, 1.0), borderaxespad=0)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    fig.savefig(sys.stdout.buffer if path == "-" else path, dpi=120, format="png")
     plt.close(fig)
 
 
