@@ -198,6 +198,18 @@ def test_a_recorded_run_reads_back_tick_by_tick_and_cycle_by_cycle(tmp_path, boa
     log2 = got["/log"][1]
     assert [m.msg for m in log2] == [text for _, text in lines] and {m.level for m in log2} >= {20}
 
+    # polypod's own picture of it: the robot posed at a tick beside A_v and the contacts
+    import imageio.v2 as iio
+    pictures = []
+    for at in ("0.3", "1.2"):
+        png = tmp_path / f"at{at}.png"
+        out = polypod("record", "preview", str(rec), "--out", str(png), "--at-s", at)
+        assert out.returncode == 0 and out.stdout == f"wrote {png}: {rec} at t = {float(at):.2f} s\n", out.stderr
+        pictures.append(iio.imread(png))
+    assert pictures[0].shape == pictures[1].shape == (480, 1200, 4)
+    left = [p[40:420, 30:570, :3].astype(int) for p in pictures]         # the 3D view: the robot moved
+    assert abs(left[0] - left[1]).sum(axis=2).astype(bool).mean() > 0.01
+
 
 @pytest.mark.slow
 def test_sigint_leaves_a_finished_file(tmp_path, cli_env, wait_for_cycles):
@@ -337,3 +349,23 @@ def test_a_writer_behind_is_waited_for_in_a_simulator_and_a_safe_stop_on_the_rob
         assert stopped and "ticks behind the loop: its disk does not keep up" in stopped
     else:
         assert stopped is None and rec.ticks == 400
+
+
+def test_the_shipped_foxglove_layout_is_the_paper_boards_and_names_fields_the_recording_has(board12):
+    from polypod.record import channels_for
+    from polypod.record_views import layout, shipped_layout_path
+    with open(shipped_layout_path()) as f:
+        shipped = json.load(f)
+    assert shipped == layout(board12.leg_names)
+    specs = channels_for(board12).specs
+    paths = [p["value"] for panel in shipped["configById"].values() for p in panel.get("paths", [])]
+    assert len(paths) == 3 + len(board12.leg_names)
+    for path in paths:                 # /topic.field[.leg]: each a field of that topic's schema
+        topic, field, *leg = path[1:].split(".")
+        schema = specs["/" + topic][2]
+        if topic == "cycle":
+            assert field in json.loads(schema)["properties"]
+        else:
+            assert f" {field}\n" in schema + "\n" and (not leg or f"int8 {leg[0]}" in schema)
+    three_d = shipped["configById"]["3D!polypod"]
+    assert three_d["followTf"] == "head" and three_d["layers"]["robot"]["topic"] == "/robot_description"

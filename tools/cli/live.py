@@ -408,6 +408,9 @@ async def serve_foxglove(args) -> None:
     from urllib.parse import quote
     print("open it in Foxglove (Open connection, or this link): "
           f"https://app.foxglove.dev?ds=foxglove-websocket&ds.url={quote(f'ws://{host}:{port}', safe='')}", flush=True)
+    from polypod.record_views import shipped_layout_path
+    print(f"layout: {shipped_layout_path()} (Layouts, Import from file; another board's: polypod record layout)",
+          flush=True)
     if not loopback:
         print(f"polypod live: warning: the Foxglove protocol has no token; anyone who reaches {args.bind} can "
               "watch the run (nothing they send reaches it)", flush=True)

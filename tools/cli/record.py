@@ -64,6 +64,17 @@ def register(sub) -> None:
     e.add_argument("--out", metavar="FILE", help="the ROS 2 file (default: FILE with .ros2.mcap)")
     e.add_argument("--force", action="store_true", help="replace an --out file that is there")
     e.set_defaults(func=export_ros2)
+    v = verbs.add_parser("preview", help="polypod's own picture of a recording: the robot at one tick, A_v, contacts")
+    v.add_argument("file", metavar="FILE.mcap", help="a recording of polypod run --record")
+    v.add_argument("--out", required=True, metavar="PNG", help="the picture (- for standard output)")
+    v.add_argument("--at-s", type=float, default=None, metavar="T", help="the gait time shown (default: the last tick)")
+    v.add_argument("--force", action="store_true", help="replace an --out file that is there")
+    v.set_defaults(func=preview)
+    lay = verbs.add_parser("layout", help="the Foxglove layout of a board's recordings and live runs")
+    lay.add_argument("--board", default="centipede12", help="board name or .toml path (default centipede12)")
+    lay.add_argument("--out", required=True, metavar="FILE.json", help="the layout file (- for standard output)")
+    lay.add_argument("--force", action="store_true", help="replace an --out file that is there")
+    lay.set_defaults(func=write_layout)
 
 
 def _records(path: str):
@@ -168,6 +179,29 @@ def export_ros2(args) -> int:
         o.close()
     what = ", ".join(f"{n} {topic}" for topic, n in written.items())
     print(f"exported {src} for ROS 2 into {out}: {what}", file=sys.stderr if out == STDOUT else sys.stdout)
+    return 0
+
+
+def preview(args) -> int:
+    from polypod.record import require
+    from polypod.record_views import preview as draw
+    require()
+    refuse_overwrite({"--out": args.out}, {"recording": args.file}, force=args.force)
+    t_s = draw(args.file, args.out, args.at_s)
+    if args.out != STDOUT:
+        print(f"wrote {args.out}: {args.file} at t = {t_s:.2f} s")
+    return 0
+
+
+def write_layout(args) -> int:
+    from polypod import boards
+    from polypod.boards.files import write_atomic
+    from polypod.record_views import layout_text
+    board = boards.load_board(args.board)
+    refuse_overwrite({"--out": args.out}, {}, force=args.force)
+    write_atomic(args.out, layout_text(board.leg_names))
+    if args.out != STDOUT:
+        print(f"wrote {args.out}: import it in Foxglove (Layouts, Import from file)")
     return 0
 
 
