@@ -223,6 +223,8 @@ def test_sigint_leaves_a_finished_file(tmp_path, cli_env, wait_for_cycles):
     assert proc.returncode == 0, err
     summary, metadata, msgs = read_back(rec)
     assert summary is not None and summary.chunk_indexes              # the summary section: a finished file
+    assert {c.topic: summary.schemas[c.schema_id].name for c in summary.channels.values()} == TOPICS
+    assert msgs["/tf_static"] and msgs["/joint_states"]                # every message decoded, these among them
     cycles = read_telemetry(str(tel))[1]
     assert metadata["summary"]["stop_reason"] == "SIGINT"
     assert [m for _, m in msgs["/cycle"]] == [{k: v for k, v in c.items() if k != "type"} for c in cycles]

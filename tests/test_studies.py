@@ -139,9 +139,12 @@ def test_a_dask_worker_killed_mid_study_loses_nothing_and_counts_nothing_twice(t
     from polypod.lab.trials import Trial, run_trial
     trials = [Trial("centipede8", "rugose:0.32", seed, 1, "open:20") for seed in range(8)]
     res = tmp_path / "r.jsonl"
-    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0") as cluster, \
-            Client(cluster) as client:
-        pids = list(client.run(os.getpid).values())
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0") as cluster:
+        # the workers' PIDs, by a client closed before the runner's own connects: two clients
+        # in one process share distributed's loop machinery, which raced on a loaded machine
+        # (an asyncio Event bound to another loop)
+        with Client(cluster) as client:
+            pids = list(client.run(os.getpid).values())
         killed = []
 
         def kill_one_when_two_are_done():
