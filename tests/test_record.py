@@ -371,3 +371,19 @@ def test_the_shipped_foxglove_layout_is_the_paper_boards_and_names_fields_the_re
             assert f" {field}\n" in schema + "\n" and (not leg or f"int8 {leg[0]}" in schema)
     three_d = shipped["configById"]["3D!polypod"]
     assert three_d["followTf"] == "head" and three_d["layers"]["robot"]["topic"] == "/robot_description"
+
+
+def test_recover_export_and_preview_refuse_what_is_no_recording_in_one_line(tmp_path, capsys):
+    not_mcap, torn, missing = tmp_path / "notes.mcap", tmp_path / "torn.mcap", tmp_path / "missing.mcap"
+    not_mcap.write_text("hello\n")
+    torn.write_bytes(b"\x89MCAP0\r\n\x01\x10\x00\x00")          # the magic, then a header record cut short
+    for argv, said in ((["recover", str(not_mcap)], f"{not_mcap} is not an MCAP file (no MCAP magic"),
+                       (["recover", str(torn)], f"{torn} holds no MCAP header: nothing was recorded"),
+                       (["recover", str(missing)], f"{missing}: no such file"),
+                       (["export", "--ros2", str(torn)], f"{torn} has no summary section (a run cut short): "
+                                                         f"polypod record recover {torn} first"),
+                       (["preview", str(missing), "--out", str(tmp_path / "p.png")], f"{missing}: no such file")):
+        assert main(["record", *argv]) == 2
+        err = capsys.readouterr().err
+        assert err.startswith(f"polypod: error: {said}") and err.count("\n") == 1, err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["notes.mcap", "torn.mcap"]      # nothing written

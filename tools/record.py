@@ -77,7 +77,7 @@ def _definition(main: str, *used: tuple[str, str]) -> str:
     return main + "".join(f"\n{SEPARATOR}\nMSG: {name}\n{text}" for name, text in used)
 
 
-WORLD, HEAD = "world", "head"      # the /tf frames: the terrain's, and the URDF's root link
+WORLD, HEAD = "world", "head"        # the /tf frames: the terrain's, and the URDF's root link
 
 
 def _ros_string(text: str) -> bytes:
@@ -116,17 +116,20 @@ def _fixed_joints(urdf: str) -> list:
     import xml.etree.ElementTree as ET
     out = []
     for j in ET.fromstring(urdf).iter("joint"):
-        if j.get("type") != "fixed":
-            continue
-        origin = j.find("origin")
-        xyz = [float(v) for v in (origin.get("xyz", "0 0 0") if origin is not None else "0 0 0").split()]
-        roll, pitch, yaw = [float(v) / 2 for v in (origin.get("rpy", "0 0 0") if origin is not None else "0 0 0").split()]
-        cr, sr, cp, sp, cy, sy = (math.cos(roll), math.sin(roll), math.cos(pitch), math.sin(pitch),
-                                  math.cos(yaw), math.sin(yaw))
-        quat = (sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy,
-                cr * cp * cy + sr * sp * sy)
-        out.append((j.find("parent").get("link"), j.find("child").get("link"), xyz, quat))
+        if j.get("type") == "fixed":
+            origin = j.find("origin")
+            xyz, rpy = ([float(v) for v in ((origin.get(key) if origin is not None else None) or "0 0 0").split()]
+                        for key in ("xyz", "rpy"))
+            out.append((j.find("parent").get("link"), j.find("child").get("link"), xyz, _quaternion(*rpy)))
     return out
+
+
+def _quaternion(roll: float, pitch: float, yaw: float) -> tuple[float, float, float, float]:
+    """(x, y, z, w) of URDF's fixed-axis roll, pitch, yaw (radians)."""
+    cr, sr, cp, sp = math.cos(roll / 2), math.sin(roll / 2), math.cos(pitch / 2), math.sin(pitch / 2)
+    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
+    return (sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy,
+            cr * cp * cy + sr * sp * sy)
 
 
 def diagnostic_statuses(health: dict) -> list:

@@ -13,6 +13,7 @@
 from __future__ import annotations
 
 import json
+import os
 import sys
 
 from polypod.boards.files import STDOUT, Stream
@@ -77,61 +78,77 @@ def register(sub) -> None:
     lay.set_defaults(func=write_layout)
 
 
-def _records(path: str):
-    """(records, whether it was cut): every whole record of an MCAP file, those inside
-    chunks included, up to the first that is cut short or damaged."""
+def _torn():
+    """What reading a file cut short raises, in the mcap library and below it."""
+    import struct
+
     from mcap.exceptions import McapError
-    from mcap.stream_reader import StreamReader
-    out = []
+    return McapError, EOFError, ValueError, OSError, struct.error
+
+
+def _whole(path: str) -> bool:
+    """Whether an MCAP file is finished: its footer and summary section are at its end (an
+    indexed reader seeks there first). Not an MCAP file at all: the one-line error."""
+    from mcap.reader import make_reader
+    if not os.path.isfile(path):
+        raise ValueError(f"{path}: no such file; give a recording of polypod run --record")
     with open(path, "rb") as f:
         if f.read(8)[:5] != b"\x89MCAP":
             raise ValueError(f"{path} is not an MCAP file (no MCAP magic at its start); give a file of run --record")
         f.seek(0)
         try:
-            for record in StreamReader(f).records:
-                out.append(record)
-        except (McapError, EOFError, ValueError, OSError):      # the torn end
-            return out, True
-    return out, False
+            return make_reader(f).get_summary() is not None
+        except _torn():
+            return False
 
 
 def recover(args) -> int:
-    from mcap.records import Attachment, Channel, DataEnd, Footer, Header, Message, Metadata, Schema
+    """Every whole record of the file, those inside chunks included, copied as it is read
+    (a long recording is never held in memory) up to the first cut short or damaged."""
+    from mcap.records import Attachment, Channel, Header, Message, Metadata, Schema
+    from mcap.stream_reader import StreamReader
     from mcap.writer import CompressionType, Writer
 
     from polypod.record import require
     require()
     out = args.out or _beside(args.file, ".recovered.mcap")
     refuse_overwrite({"--out": out}, {"recording": args.file}, force=args.force)
-    records, cut = _records(args.file)
-    if not cut and any(isinstance(r, (DataEnd, Footer)) for r in records):
+    if _whole(args.file):
         print(f"{args.file} is whole (it has its summary section): nothing to recover")
         return 0
-    header = next((r for r in records if isinstance(r, Header)), None)
-    if header is None:
-        raise ValueError(f"{args.file} holds no MCAP header: nothing was recorded before the cut")
-    schemas, channels, messages = {}, {}, 0
-    f = Stream(out, binary=True)
-    try:
-        w = Writer(f, compression=CompressionType.ZSTD)
-        w.start(profile=header.profile, library=header.library)
-        for r in records:
-            if isinstance(r, Schema):
-                schemas[r.id] = w.register_schema(r.name, r.encoding, r.data)
-            elif isinstance(r, Channel) and (r.schema_id in schemas or r.schema_id == 0):
-                channels[r.id] = w.register_channel(r.topic, r.message_encoding, schemas.get(r.schema_id, 0),
-                                                    r.metadata)
-            elif isinstance(r, Message) and r.channel_id in channels:
-                w.add_message(channels[r.channel_id], r.log_time, r.data, r.publish_time, r.sequence)
-                messages += 1
-            elif isinstance(r, Metadata):
-                w.add_metadata(r.name, r.metadata)
-            elif isinstance(r, Attachment):
-                w.add_attachment(r.create_time, r.log_time, r.name, r.media_type, r.data)
-        w.finish()
-        f.sync()
-    finally:
-        f.close()
+    schemas, channels, messages, cut = {}, {}, 0, False
+    with open(args.file, "rb") as src:
+        records = StreamReader(src).records
+        try:
+            header = next(records)
+        except (*_torn(), StopIteration):
+            header = None
+        if not isinstance(header, Header):
+            raise ValueError(f"{args.file} holds no MCAP header: nothing was recorded before the cut")
+        f = Stream(out, binary=True)
+        try:
+            w = Writer(f, compression=CompressionType.ZSTD)
+            w.start(profile=header.profile, library=header.library)
+            try:
+                for r in records:
+                    if isinstance(r, Schema):
+                        schemas[r.id] = w.register_schema(r.name, r.encoding, r.data)
+                    elif isinstance(r, Channel) and (r.schema_id in schemas or r.schema_id == 0):
+                        channels[r.id] = w.register_channel(r.topic, r.message_encoding,
+                                                            schemas.get(r.schema_id, 0), r.metadata)
+                    elif isinstance(r, Message) and r.channel_id in channels:
+                        w.add_message(channels[r.channel_id], r.log_time, r.data, r.publish_time, r.sequence)
+                        messages += 1
+                    elif isinstance(r, Metadata):
+                        w.add_metadata(r.name, r.metadata)
+                    elif isinstance(r, Attachment):
+                        w.add_attachment(r.create_time, r.log_time, r.name, r.media_type, r.data)
+            except _torn():                    # the torn end
+                cut = True
+            w.finish()
+            f.sync()
+        finally:
+            f.close()
     where = "its last record cut short" if cut else "without its summary section"
     print(f"recovered {messages} messages on {len(channels)} channels of {args.file} ({where}) into {out}",
           file=sys.stderr if out == STDOUT else sys.stdout)
@@ -150,33 +167,27 @@ def export_ros2(args) -> int:
     src = args.ros2
     out = args.out or _beside(src, ".ros2.mcap")
     refuse_overwrite({"--out": out}, {"recording": src}, force=args.force)
+    if not _whole(src):
+        raise ValueError(f"{src} has no summary section (a run cut short): polypod record recover {src} first, "
+                         "then export the recovered file")
     written: dict[str, int] = {}
-    from mcap.exceptions import McapError
+    ros1 = DecoderFactory()
     with open(src, "rb") as f:
-        reader = make_reader(f, decoder_factories=[DecoderFactory()])
-        try:
-            whole = reader.get_summary() is not None
-        except McapError:
-            whole = False
-        if not whole:
-            raise ValueError(f"{src} has no summary section (a run cut short): polypod record recover {src} first, "
-                             "then export the recovered file")
         o = Stream(out, binary=True)
-        w = Writer(o)
-        types = {topic: w.register_msgdef(name, _definition(text, used)) for topic, (name, text, used)
-                 in ROS2_TYPES.items()}
-        factory = DecoderFactory()
-        for schema, channel, message in reader.iter_messages(topics=list(ROS2_TYPES)):
-            if channel.message_encoding == "json":
-                decoded = json.loads(message.data)
-            else:
-                decoded = factory.decoder_for(channel.message_encoding, schema)(message.data)
-            w.write_message(channel.topic, types[channel.topic], _convert(channel.topic, decoded),
-                            message.log_time, message.publish_time)
-            written[channel.topic] = written.get(channel.topic, 0) + 1
-        w.finish()
-        o.sync()
-        o.close()
+        try:
+            w = Writer(o)
+            types = {topic: w.register_msgdef(name, _definition(text, used)) for topic, (name, text, used)
+                     in ROS2_TYPES.items()}
+            for schema, channel, message in make_reader(f).iter_messages(topics=list(ROS2_TYPES)):
+                decoded = json.loads(message.data) if channel.message_encoding == "json" else \
+                    ros1.decoder_for(channel.message_encoding, schema)(message.data)
+                w.write_message(channel.topic, types[channel.topic], _convert(channel.topic, decoded),
+                                message.log_time, message.publish_time)
+                written[channel.topic] = written.get(channel.topic, 0) + 1
+            w.finish()
+            o.sync()
+        finally:
+            o.close()
     what = ", ".join(f"{n} {topic}" for topic, n in written.items())
     print(f"exported {src} for ROS 2 into {out}: {what}", file=sys.stderr if out == STDOUT else sys.stdout)
     return 0
@@ -187,6 +198,9 @@ def preview(args) -> int:
     from polypod.record_views import preview as draw
     require()
     refuse_overwrite({"--out": args.out}, {"recording": args.file}, force=args.force)
+    if not _whole(args.file):
+        raise ValueError(f"{args.file} has no summary section (a run cut short): polypod record recover "
+                         f"{args.file} first, then preview the recovered file")
     t_s = draw(args.file, args.out, args.at_s)
     if args.out != STDOUT:
         print(f"wrote {args.out}: {args.file} at t = {t_s:.2f} s")
