@@ -119,7 +119,6 @@ class Stream:
             self._durable = stat.S_ISREG(os.fstat(self.file.fileno()).st_mode)
         except (OSError, ValueError, AttributeError):      # a stand-in stdout (a test's capture)
             self._durable = False
-
         self._written = 0
 
     def write(self, data) -> int:

@@ -343,7 +343,7 @@ class Recorder:
         if self.error is not None and not self._raised:
             self._raised = True
             raise TelemetryError(self.error, self.path)
-        self._put(t_s, now_s, goals, latest.rad[:], latest.t_s[:], list(reading.counts), list(reading.states),
+        self._put(t_s, now_s, goals[:], latest.rad[:], latest.t_s[:], list(reading.counts), list(reading.states),
                   stance[:], a_v_rad, a_v_target_rad, loop, pose)
         if health is not None and t_s >= self._health_t_s + HEALTH_PERIOD_S:
             self._health_t_s = t_s

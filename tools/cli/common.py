@@ -188,8 +188,11 @@ def add_json_option(p, what: str = "") -> None:
 
 
 def print_json(value) -> None:
+    """One JSON value on stdout: strict JSON (NaN and infinities as null)."""
     import json
-    print(json.dumps(value, allow_nan=False, default=str))
+
+    from polypod.firmware.telemetry import _clean
+    print(json.dumps(_clean(value), allow_nan=False, default=str))
 
 
 def add_log_options(p, quiet_help: str = "only warnings and errors", group=None):
