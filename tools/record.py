@@ -50,7 +50,8 @@ from polypod.firmware.telemetry import TelemetryError, _clean
 NAN = math.nan
 DEG_PER_RAD = 180.0 / math.pi
 SEPARATOR = "=" * 80           # between a ROS 1 message definition and the types it uses
-BACKLOG_S = 10.0               # ticks the writer may fall behind, in seconds of the loop
+BACKLOG_S = 10.0               # ticks the writer may fall behind, in seconds of the loop (the robot's: wall time)
+BACKLOG_BYTES = 64 << 20       # and in bytes, for a large robot at a high rate: its encoded messages
 BACKLOG_WAIT_S = 1.0           # then the robot's loop waits this long for it before it stops safely
 HEALTH_PERIOD_S = 1.0          # /diagnostics this often: the servos' health is read about once a second
 LEVELS = {logging.DEBUG: 1, logging.INFO: 2, logging.WARNING: 3, logging.ERROR: 4, logging.CRITICAL: 5}
@@ -328,7 +329,9 @@ class Recorder:
         self._last_ns, self._last_t_s = 0, 0.0
         self._dt_s = 1.0 / board.loop.rate_hz
         self._health_t_s = -math.inf
-        self._max_backlog = max(100, round(BACKLOG_S * board.loop.rate_hz))
+        tick_bytes = len(self.channels.joints(0.0, *[[0.0] * len(board.joints)] * 3)) + len(
+            self.channels.joint_states(0, [0.0] * len(board.joints))) + 1000      # the rest: a few hundred
+        self._max_backlog = max(100, min(round(BACKLOG_S * board.loop.rate_hz), BACKLOG_BYTES // tick_bytes))
         self._queue: queue.SimpleQueue = queue.SimpleQueue()
         self._handler: _LogTap | None = None
         self._thread = threading.Thread(target=self._write_all, name="polypod-record", daemon=True)
