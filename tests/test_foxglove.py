@@ -189,3 +189,36 @@ def test_a_record_that_does_not_fit_the_header_is_dropped_and_said(board12):
         assert set(bridge.out) == set(TOPICS) and bridge.channels is not None
     finally:
         logging.getLogger("polypod.live").removeHandler(handler)
+
+
+def test_the_robots_health_goes_out_as_diagnostics_once_a_second(board12, monkeypatch):
+    import foxglove
+    from mcap.records import Schema
+    from mcap_ros1.decoder import DecoderFactory
+
+    from polypod.cli.live import FoxgloveBridge
+    bridge = FoxgloveBridge(foxglove.Context())
+    joints, legs = list(board12.joint_names), list(board12.leg_names)
+    bridge.put(json.dumps({"type": "header", "board": "centipede12", "board_path": None, "controller": "feedback",
+                           "legs": legs, "joints": joints, "rate_hz": 100.0}))
+    sent = []
+    monkeypatch.setattr(bridge, "_send", lambda topic, t_ns, data: sent.append((topic, data)))
+    health = {"servos": {"leg_lift_1": {"id": 14, "voltage_v": 11.9, "temperature_c": 41, "errors": ["overheat"],
+                                        "error_bits": 4, "dropped_replies": 2}},
+              "chips": {"a": {"faulted": False, "errors": 0, "unknown_ticks": 3}}, "counters": {"late_replies": 7}}
+    state = {"type": "state", "t_s": 1.0, "cycle": 1, "stance": [1] * 12, "contact": [1] * 12,
+             "goal_deg": [0.0] * 24, "present_deg": [None] * 24, "a_v_deg": 0.0, "a_v_target_deg": 0.0,
+             "ticks": 1, "overruns": 0, "missed_periods": 0, "health": health}
+    bridge.put(json.dumps(state))
+    bridge.put(json.dumps({**state, "t_s": 1.01}))              # within the second: no second array
+    arrays = [data for topic, data in sent if topic == "/diagnostics"]
+    assert len(arrays) == 1
+    name, encoding, text, _ = bridge.channels.specs["/diagnostics"]
+    decode = DecoderFactory().decoder_for("ros1", Schema(id=1, name=name, encoding=encoding, data=text.encode()))
+    status = {s.name: s for s in decode(arrays[0]).status}
+    lift = status["servo leg_lift_1"]
+    assert (lift.level, lift.message, lift.hardware_id) == (2, "overheat", "dynamixel ID 14")   # ERROR
+    assert {v.key: v.value for v in lift.values} == {"voltage_v": "11.9", "temperature_c": "41", "error_bits": "4",
+                                                     "dropped_replies": "2"}
+    assert status["contact chip a"].level == 0
+    assert {v.key: v.value for v in status["buses"].values} == {"late_replies": "7"}

@@ -197,6 +197,14 @@ def preview(args) -> int:
     from polypod.record import require
     from polypod.record_views import preview as draw
     require()
+    try:
+        import matplotlib  # noqa: F401
+        import mcap_ros1  # noqa: F401
+        import mujoco  # noqa: F401
+    except ImportError as e:
+        from polypod import install_hint
+        raise ValueError(f"record preview needs {e.name} (MuJoCo draws the robot, matplotlib the plots): "
+                         f"{install_hint('physics,plot,ros2')}") from None
     refuse_overwrite({"--out": args.out}, {"recording": args.file}, force=args.force)
     if not _whole(args.file):
         raise ValueError(f"{args.file} has no summary section (a run cut short): polypod record recover "
