@@ -269,7 +269,7 @@ def test_a_run_killed_at_random_moments_is_recovered_whole_to_its_last_cycle(tmp
         out = polypod("record", "recover", str(rec))
         assert out.returncode == 0, (why, out.stderr)
         fixed = tmp_path / f"run{k}.recovered.mcap"
-        assert out.stdout.startswith(f"recovered ") and str(fixed) in out.stdout, why
+        assert out.stdout.startswith("recovered ") and str(fixed) in out.stdout, why
         summary, _, msgs = read_back(fixed)                  # indexed: its summary section, then every message
         assert summary is not None and summary.chunk_indexes, why
         assert {"/tf_static", "/robot_description"} <= msgs.keys(), why      # written at the start

@@ -74,7 +74,7 @@ def _fields(ros_type: str, names) -> str:
     return "\n".join(f"{ros_type} {n}" for n in names)
 
 
-def _definition(main: str, *used: tuple[str, str]) -> str:
+def msg_definition(main: str, *used: tuple[str, str]) -> str:
     return main + "".join(f"\n{SEPARATOR}\nMSG: {name}\n{text}" for name, text in used)
 
 
@@ -87,7 +87,7 @@ def _ros_string(text: str) -> bytes:
 
 
 HEADER = ("std_msgs/Header", "uint32 seq\ntime stamp\nstring frame_id")
-TF_SPEC = ("tf2_msgs/TFMessage", "ros1msg", _definition(
+TF_SPEC = ("tf2_msgs/TFMessage", "ros1msg", msg_definition(
     "geometry_msgs/TransformStamped[] transforms",
     ("geometry_msgs/TransformStamped", "std_msgs/Header header\nstring child_frame_id\n"
                                        "geometry_msgs/Transform transform"), HEADER,
@@ -190,24 +190,23 @@ class Channels:
         self.n_joints, self.n_legs = len(joints), len(legs)
         self.urdf = urdf
         per_joint, per_leg, leg_states = "polypod/PerJoint", "polypod/LegCounts", "polypod/LegStates"
-        js = "foxglove_msgs/JointState"
         # topic -> (schema name, schema encoding, schema text, message encoding)
         self.specs = {
-            "/joints": ("polypod/Joints", "ros1msg", _definition(
+            "/joints": ("polypod/Joints", "ros1msg", msg_definition(
                 f"float64 t_s\n{per_joint} goal_deg\n{per_joint} present_deg\n{per_joint} present_age_s",
                 (per_joint, _fields("float64", joints))), "ros1"),
-            "/contacts": ("polypod/Contacts", "ros1msg", _definition(
+            "/contacts": ("polypod/Contacts", "ros1msg", msg_definition(
                 f"float64 t_s\n{per_leg} counts\n{leg_states} contact\n{leg_states} stance",
                 (per_leg, _fields("float64", legs)), (leg_states, _fields("int8", legs))), "ros1"),
             "/loop": ("polypod/Loop", "ros1msg", "float64 t_s\nfloat64 a_v_deg\nfloat64 a_v_target_deg\n"
                       "float64 lateness_ms\nuint32 overruns\nuint32 missed_periods", "ros1"),
-            "/joint_states": ("sensor_msgs/JointState", "ros1msg", _definition(
+            "/joint_states": ("sensor_msgs/JointState", "ros1msg", msg_definition(
                 "std_msgs/Header header\nstring[] name\nfloat64[] position\nfloat64[] velocity\nfloat64[] effort",
                 HEADER), "ros1"),
             "/robot_description": ("std_msgs/String", "ros1msg", "string data", "ros1"),
             "/tf": TF_SPEC,
             "/tf_static": TF_SPEC,
-            "/diagnostics": ("diagnostic_msgs/DiagnosticArray", "ros1msg", _definition(
+            "/diagnostics": ("diagnostic_msgs/DiagnosticArray", "ros1msg", msg_definition(
                 "std_msgs/Header header\ndiagnostic_msgs/DiagnosticStatus[] status", HEADER,
                 ("diagnostic_msgs/DiagnosticStatus", "byte OK=0\nbyte WARN=1\nbyte ERROR=2\nbyte STALE=3\n"
                  "byte level\nstring name\nstring message\nstring hardware_id\ndiagnostic_msgs/KeyValue[] values"),

@@ -59,7 +59,8 @@ def register(sub) -> None:
                    help="av-sweep: also write its open-loop results as a targets file for `polypod identify TOML` "
                         "(- for standard output)")
     p.add_argument("--json", action="store_true", help=JSON_HELP)
-    p.add_argument("--plot", default=None, metavar="PNG", help="also draw the results into this PNG file (- for standard output)")
+    p.add_argument("--plot", default=None, metavar="PNG",
+                   help="also draw the results into this PNG file (- for standard output)")
     add_log_options(p, "no progress on stderr (on the robot: no cycle lines)")
     p.set_defaults(func=experiment)
 

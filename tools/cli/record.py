@@ -19,7 +19,6 @@ import sys
 from polypod.boards.files import STDOUT, Stream
 from polypod.cli.common import refuse_overwrite
 
-SEPARATOR = "=" * 80
 TIME = "builtin_interfaces/Time", "int32 sec\nuint32 nanosec"
 HEADER = "std_msgs/Header", "builtin_interfaces/Time stamp\nstring frame_id"
 TRANSFORM = [("geometry_msgs/TransformStamped", "std_msgs/Header header\nstring child_frame_id\n"
@@ -164,6 +163,7 @@ def export_ros2(args) -> int:
         from polypod import install_hint
         raise ValueError(f"export --ros2 needs the mcap, mcap-ros1-support and mcap-ros2-support packages: "
                          f"{install_hint('ros2')}") from None
+    from polypod.record import msg_definition
     src = args.ros2
     out = args.out or _beside(src, ".ros2.mcap")
     refuse_overwrite({"--out": out}, {"recording": src}, force=args.force)
@@ -176,7 +176,7 @@ def export_ros2(args) -> int:
         o = Stream(out, binary=True)
         try:
             w = Writer(o)
-            types = {topic: w.register_msgdef(name, _definition(text, used)) for topic, (name, text, used)
+            types = {topic: w.register_msgdef(name, msg_definition(text, *used)) for topic, (name, text, used)
                      in ROS2_TYPES.items()}
             for schema, channel, message in make_reader(f).iter_messages(topics=list(ROS2_TYPES)):
                 decoded = json.loads(message.data) if channel.message_encoding == "json" else \
@@ -230,10 +230,6 @@ def write_layout(args) -> int:
 def _beside(path: str, suffix: str) -> str:
     stem = path[:-5] if path.endswith(".mcap") else path
     return stem + suffix
-
-
-def _definition(text: str, used) -> str:
-    return text + "".join(f"\n{SEPARATOR}\nMSG: {name}\n{body}" for name, body in used)
 
 
 def _stamp(t) -> dict:

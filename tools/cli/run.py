@@ -9,7 +9,8 @@ import signal
 import sys
 import time
 
-from polypod.cli.common import add_board_options, add_force_option, add_log_options, board_inputs, log_level, load, number, refuse_overwrite, setup_logging, stdout_taken
+from polypod.cli.common import (add_board_options, add_force_option, add_log_options, board_inputs, load, log_level,
+                                number, refuse_overwrite, setup_logging, stdout_taken)
 
 DEFAULT_TERRAIN = "rugose:0.32"
 MAX_CYCLES = 10_000     # a bounded run keeps every cycle record in memory; longer: 0 (until stopped)
