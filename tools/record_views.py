@@ -16,6 +16,7 @@ import json
 from importlib import resources
 
 SHIPPED_LAYOUT = "foxglove-layout.json"     # centipede12's, in the package beside this module
+TOE_MARKER_M = 0.012                        # the radius of a toe's contact marker in the picture
 
 
 def layout(legs) -> dict:
@@ -101,7 +102,7 @@ def preview(path: str, out_path: str, at_s: float | None = None, width: int = 64
     import mujoco as mj
     import numpy as np
 
-    from polypod.video import GL_HINT, TOE_RGBA, UNKNOWN_RGBA
+    from polypod.video import offscreen_renderer, toe_marker
     rec = _read(path)
     ticks = rec["ticks"]
     times = np.array([t["t_s"] for t in ticks])
@@ -124,23 +125,16 @@ def preview(path: str, out_path: str, at_s: float | None = None, width: int = 64
         if j >= 0:
             data.qpos[model.jnt_qposadr[j]] = angle
     mj.mj_forward(model, data)
-    try:
-        renderer = mj.Renderer(model, height, width)
-    except Exception as e:   # noqa: BLE001  (GL errors come as several types)
-        raise ValueError(GL_HINT.format(err=str(e).splitlines()[0] if str(e) else type(e).__name__)) from None
+    renderer = offscreen_renderer(mj, model, height, width)
     cam = mj.MjvCamera()
     cam.type = mj.mjtCamera.mjCAMERA_FREE
     cam.lookat[:] = data.xpos[mj.mj_name2id(model, mj.mjtObj.mjOBJ_BODY, "head")] - (0.3, 0, 0)
     cam.distance, cam.azimuth, cam.elevation = 1.2, -70.0, -32.0
     renderer.update_scene(data, camera=cam)
-    scn = renderer.scene
     for leg, state in zip(rec["legs"], tick["contact"]):      # each toe in its sensed contact's colour
         b = mj.mj_name2id(model, mj.mjtObj.mjOBJ_BODY, f"toe_{leg}")
-        if b < 0 or scn.ngeom >= scn.maxgeom:
-            continue
-        mj.mjv_initGeom(scn.geoms[scn.ngeom], mj.mjtGeom.mjGEOM_SPHERE, np.array([0.012, 0, 0]), data.xpos[b],
-                        np.eye(3).ravel(), np.array(TOE_RGBA.get(state, UNKNOWN_RGBA), dtype=np.float32))
-        scn.ngeom += 1
+        if b >= 0:
+            toe_marker(mj, renderer.scene, data.xpos[b], TOE_MARKER_M, state)
     image = renderer.render()
     renderer.close()
 

@@ -205,10 +205,7 @@ class MujocoPainter:
         m.vis.quality.offsamples = 0        # no multisampling: software GL pays for every sample
         m.vis.global_.offwidth = max(m.vis.global_.offwidth, width)
         m.vis.global_.offheight = max(m.vis.global_.offheight, height)
-        try:
-            self.renderer = mj.Renderer(m, height, width)
-        except Exception as e:   # noqa: BLE001  (GL errors come as several types, all mean the same here)
-            raise ValueError(GL_HINT.format(err=str(e).splitlines()[0] if str(e) else type(e).__name__)) from None
+        self.renderer = offscreen_renderer(mj, m, height, width)
         for flag in (mj.mjtRndFlag.mjRND_SHADOW, mj.mjtRndFlag.mjRND_REFLECTION, mj.mjtRndFlag.mjRND_SKYBOX):
             self.renderer.scene.flags[flag] = False
         m.vis.headlight.ambient[:] = (0.35, 0.35, 0.35)
@@ -242,18 +239,31 @@ class MujocoPainter:
 
     def _toe_markers(self, states) -> None:
         """A sphere over each toe in its sensed contact colour, added to the scene only."""
-        mj, np, scn, d = self.mj, self.np, self.renderer.scene, self.sim.data
-        size, eye = np.array([self.toe_radius_m, 0.0, 0.0]), np.eye(3).ravel()
         for k, g in enumerate(self.toes):
-            if scn.ngeom >= scn.maxgeom:
-                return
-            st = states[k] if k < len(states or ()) else None
-            mj.mjv_initGeom(scn.geoms[scn.ngeom], mj.mjtGeom.mjGEOM_SPHERE, size, d.geom_xpos[g], eye,
-                            np.array(TOE_RGBA.get(st, UNKNOWN_RGBA), dtype=np.float32))
-            scn.ngeom += 1
+            toe_marker(self.mj, self.renderer.scene, self.sim.data.geom_xpos[g], self.toe_radius_m,
+                       states[k] if k < len(states or ()) else None)
 
     def close(self) -> None:
         self.renderer.close()
+
+
+def offscreen_renderer(mj, model, height: int, width: int):
+    """MuJoCo's offscreen renderer, or the one line that says which GL to install."""
+    try:
+        return mj.Renderer(model, height, width)
+    except Exception as e:   # noqa: BLE001  (GL errors come as several types, all mean the same here)
+        raise ValueError(GL_HINT.format(err=str(e).splitlines()[0] if str(e) else type(e).__name__)) from None
+
+
+def toe_marker(mj, scene, pos, radius_m: float, state) -> None:
+    """A sphere at `pos` in a toe's sensed contact colour, added to the scene only (none
+    once the scene is full)."""
+    import numpy as np
+    if scene.ngeom >= scene.maxgeom:
+        return
+    mj.mjv_initGeom(scene.geoms[scene.ngeom], mj.mjtGeom.mjGEOM_SPHERE, np.array([radius_m, 0.0, 0.0]), pos,
+                    np.eye(3).ravel(), np.array(TOE_RGBA.get(state, UNKNOWN_RGBA), dtype=np.float32))
+    scene.ngeom += 1
 
 
 # ---------------------------------------------------------------- kinematic
