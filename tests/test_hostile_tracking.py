@@ -35,3 +35,25 @@ def test_a_fifo_or_a_too_large_file_is_refused_at_once(tmp_path):
         f.truncate(MAX_TRACKING_BYTES + 1)
     with pytest.raises(ValueError, match="MB, more than one trial's track could be"):
         track_displacement(big, 0.0)
+
+
+def test_with_prompts_auto_a_fifo_tracking_file_is_waited_on_never_opened(tmp_path, monkeypatch):
+    import logging
+    import threading
+
+    from polypod.lab.trials import OnTheRobot, Stop
+    fifo = tmp_path / "track.fifo"
+    os.mkfifo(fifo)
+    robot = OnTheRobot(logging.getLogger("tests.tracking"), 1, 0, str(fifo), auto=True)
+    monkeypatch.setattr(OnTheRobot, "AUTO_WAIT_S", 0.3)
+    outcome = []
+
+    def wait():
+        try:
+            robot._tracked(time.time())
+        except Stop:
+            outcome.append("stopped")
+    t = threading.Thread(target=wait, daemon=True)
+    t.start()
+    t.join(timeout=20)
+    assert outcome == ["stopped"]           # an open() of the FIFO would have waited for a writer for ever

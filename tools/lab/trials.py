@@ -388,10 +388,12 @@ class OnTheRobot:
         trial did (auto prompts: the previous walk's track may still be written now)."""
         give_up = time.monotonic() + self.AUTO_WAIT_S
         while True:
+            # this walk's track first, then its displacement: the file is not replaced again
+            # before the next trial walks (the other order could pair an earlier walk's
+            # displacement with this walk's start)
             try:
-                found = track_displacement(self.tracking, started_unix_s)     # checks the file first
                 if _track_began_unix_s(self.tracking) >= started_unix_s:
-                    return found
+                    return track_displacement(self.tracking, started_unix_s)
                 why = f"tracking file {self.tracking} holds an earlier walk"
             except ValueError as e:
                 why = str(e)
@@ -404,9 +406,13 @@ class OnTheRobot:
 
 def _track_began_unix_s(path) -> float:
     """The Unix time the track's walk began: its first row's `unix_time_s` (the virtual
-    robot's motion capture writes it); -inf where there is none to read."""
+    robot's motion capture writes it); -inf where there is none to read (a FIFO or a
+    device is never opened: it could hang the trial)."""
     import csv
+    import stat
     try:
+        if not stat.S_ISREG(os.stat(path).st_mode):
+            return -math.inf
         with open(path, newline="", encoding="utf-8") as f:
             row = next(csv.DictReader(line for line in f if not line.lstrip().startswith("#")), None)
         return float(row["unix_time_s"]) if row and row.get("unix_time_s") else -math.inf
