@@ -38,13 +38,19 @@ def _crc_table() -> tuple[int, ...]:
 
 
 CRC_TABLE = _crc_table()
+# the table's high and low bytes: the CRC kept as two bytes is all small integers, which
+# Python never allocates (a 16-bit one is a new object at every step of every tick)
+_CRC_HI = tuple(c >> 8 for c in CRC_TABLE)
+_CRC_LO = tuple(c & 0xFF for c in CRC_TABLE)
 
 
 def crc16(data, start: int = 0, end: int | None = None) -> int:
-    crc, table = 0, CRC_TABLE
-    for b in memoryview(data)[start:end]:
-        crc = ((crc << 8) & 0xFFFF) ^ table[(crc >> 8) ^ b]
-    return crc
+    hi = lo = 0
+    table_hi, table_lo = _CRC_HI, _CRC_LO
+    for b in memoryview(data)[start:end]:     # crc = (crc << 8) ^ TABLE[(crc >> 8) ^ b], bytewise
+        i = hi ^ b
+        hi, lo = lo ^ table_hi[i], table_lo[i]
+    return hi << 8 | lo
 
 
 def checksum1(data, start: int, end: int) -> int:
