@@ -134,6 +134,10 @@ class Stream:
 
     def sync(self) -> None:
         self.file.flush()
+        self.fsync()
+
+    def fsync(self) -> None:
+        """What was flushed onto the disk (no flush: safe from another thread than the writer's)."""
         if self._durable:
             os.fsync(self.file.fileno())
 

@@ -253,6 +253,7 @@ class Firmware:
             self.publisher.start(self.board.loop.rate_hz)
         target_cycles = cycles if cycles else math.inf
         half_s = self.gait.period_s / 2.0
+        closed: list[dict] = []     # cycle records, written once this tick's goals are out
         while True:
             t_g = (loop.k - w.k0) * self.dt
             reading = hal.contacts.read()
@@ -261,12 +262,19 @@ class Firmware:
             self.latest.update(present, now_s)
             a_applied = w.blend.step((loop.k - w.last_k) * self.dt)
             w.last_k = loop.k
-            while w.closed < int(t_g // half_s):        # a half cycle ended before this tick
-                if self._close_half_cycle(w, t_g, now_s, result) and result.completed >= target_cycles:
-                    return
-            if self._stop_reason:
+            done = False
+            while w.closed < int(t_g // half_s) and not done:    # a half cycle ended before this tick
+                rec = self._close_half_cycle(w, t_g, now_s)
+                if rec is not None:
+                    closed.append(rec)
+                    done = result.completed + len(closed) >= target_cycles
+            if done or self._stop_reason:
+                self._publish_cycles(closed, result)
                 return
-            self._tick(w, t_g, now_s, reading, present, a_applied)
+            try:
+                self._tick(w, t_g, now_s, reading, present, a_applied)
+            finally:          # the goals are out (or the tick failed): the cycle's lines, the collection
+                self._publish_cycles(closed, result)
             skipped = loop.wait()
             losing = loop.losing_rate(MAX_STALL_S, RATE_STOP_SHARE)
             if losing:
@@ -278,9 +286,9 @@ class Firmware:
             else:
                 self.notifier.watchdog()          # fed only while the loop keeps its rate
 
-    def _close_half_cycle(self, w: "_Walk", t_g: float, now_s: float, result: RunResult) -> bool:
+    def _close_half_cycle(self, w: "_Walk", t_g: float, now_s: float) -> dict | None:
         """Close the contact slot; at an update window's end the controller picks the next
-        A_v; at a cycle's end its record is written. True when a cycle closed."""
+        A_v; at a cycle's end its record is made and returned (None otherwise)."""
         self.contact.close_slot()
         w.closed += 1
         if w.closed % self.slots_per_update == 0:
@@ -293,16 +301,24 @@ class Firmware:
             w.sensor_fault_in_window = False
             w.win_sum, w.win_n = 0.0, 0
         if w.closed % 2:
-            return False
+            return None
         odo = self.hal.odometry_m()
         rec = self._cycle_record(w.closed // 2, t_g, w.cyc, w.a_v, w.odo0, odo, w.prev_goals, now_s)
         w.odo0 = odo
-        result.add(rec)
-        self.telemetry.write("cycle", rec)
-        self._log_cycle(rec)
         w.cyc = _CycleAccumulator(self.n_legs)
+        return rec
+
+    def _publish_cycles(self, records: list[dict], result: RunResult) -> None:
+        """The closed cycles' records to the result, the telemetry and the log; then the
+        garbage collector's turn. Empties `records`."""
+        if not records:
+            return
+        while records:
+            rec = records.pop(0)
+            result.add(rec)
+            self.telemetry.write("cycle", rec)
+            self._log_cycle(rec)
         self.collector.collect()
-        return True
 
     def _tick(self, w: "_Walk", t_g: float, now_s: float, reading, present, a_applied: float) -> None:
         """One tick's update and write: the gait at the tick's time, the contact ratio, the

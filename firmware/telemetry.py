@@ -1,8 +1,10 @@
 """Telemetry: a header line, then one JSON line per gait cycle, then a summary.
 
-Each line is flushed and fsynced when written, so a crash (even SIGKILL or a power
-cut after the write) loses at most the running cycle. The cycle line is `CycleRecord`
-below; docs/telemetry.md describes every line and key.
+Each line is flushed when written, so a crash (even SIGKILL) loses at most the running
+cycle, and fsynced, so a power cut does too. A cycle line's fsync is done by a thread of
+its own: the disk's wait (tens of ms on an SD card) is never the loop's. The header, a
+fault and the summary are fsynced before `write` returns. The cycle line is
+`CycleRecord` below; docs/telemetry.md describes every line and key.
 A line that cannot be written (disk full, file size limit, I/O error) is a fault
 (`TelemetryError`: the firmware stops safely, exit 3); the lines after it, the
 summary among them, go to stderr so they are not lost.
@@ -12,6 +14,7 @@ from __future__ import annotations
 import json
 import math
 import sys
+import threading
 from dataclasses import dataclass
 
 from polypod.boards.files import Stream
@@ -75,6 +78,7 @@ class Telemetry:
         self.publisher = publisher
         self.failed = False         # a write failed: later lines go to stderr
         self._f = Stream(path) if path else None
+        self._syncer: _Syncer | None = None
 
     def write(self, kind: str, record: dict) -> None:
         if self.publisher is not None:
@@ -85,29 +89,66 @@ class Telemetry:
         if self.failed:
             sys.stderr.write(line)
             return
+        if self._syncer is not None and self._syncer.error is not None:    # an earlier cycle line's fsync
+            sys.stderr.write(line)
+            raise self._fail(self._syncer.error)
         try:
             self._f.write(line)
-            self._f.sync()
+            if kind == "cycle":                  # written while walking: the syncer waits for the disk
+                self._f.flush()
+                if self._syncer is None:
+                    self._syncer = _Syncer(self._f)
+                self._syncer.due.set()
+            else:
+                self._f.sync()
         except OSError as e:
-            self.failed = True
-            self._close_quietly()
-            raise TelemetryError(f"telemetry {self.path} cannot be written ({e.strerror or e}): free space on "
-                                 "its disk or give --telemetry another path", str(self.path)) from None
+            raise self._fail(e) from None
 
-    def _close_quietly(self) -> None:
-        try:
-            self._f.close()          # flushes what is buffered: can fail again
-        except OSError:
-            pass
-        self._f = None
+    def _fail(self, e: OSError) -> TelemetryError:
+        self.failed = True
+        self.close()
+        return TelemetryError(f"telemetry {self.path} cannot be written ({e.strerror or e}): free space on "
+                              "its disk or give --telemetry another path", str(self.path))
 
     def close(self) -> None:
+        if self._syncer is not None:
+            self._syncer.stop()
+            self._syncer = None
         if self._f is not None:
+            f, self._f = self._f, None
             try:
-                self._f.close()
+                f.close()            # flushes what is buffered: can fail again
             except OSError:
                 pass
-            self._f = None
+
+
+class _Syncer(threading.Thread):
+    """fsyncs the telemetry file whenever `due` is set; stopped, it fsyncs once more. Its
+    only Python is the wait and the call: the GIL is free while the disk works."""
+
+    def __init__(self, stream: Stream):
+        super().__init__(name="polypod-telemetry-sync", daemon=True)
+        self.stream, self.due = stream, threading.Event()
+        self.error: OSError | None = None
+        self._running = True
+        self.start()
+
+    def run(self) -> None:
+        while True:
+            self.due.wait()
+            self.due.clear()             # what is written after this is synced by the next pass
+            if self.error is None:
+                try:
+                    self.stream.fsync()
+                except OSError as e:
+                    self.error = e
+            if not self._running:
+                return
+
+    def stop(self) -> None:
+        self._running = False
+        self.due.set()
+        self.join()
 
 
 def read_telemetry(path: str) -> tuple[dict, list[dict], dict | None]:

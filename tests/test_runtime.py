@@ -343,3 +343,26 @@ def test_a_hanging_bus_stops_the_robot_and_starves_the_watchdog(board12):
     assert n["reads"] - 700 <= 12                     # 10 periods missed a tick: half of 200 within 10 ticks
     assert notifier.fed == n["fed_at_hang"]           # not one feed once the bus hung
     assert hal.lifecycle[-2:] == ["deactivate", "close"]
+
+
+def test_a_cycle_line_is_written_after_the_goals_of_the_tick_that_closes_the_cycle(board12):
+    # the telemetry line, the log line and the collection wait for the tick's goals:
+    # the fsync behind them must never delay a write to the servos
+    order = []
+    hal = LoopbackHal(board12)
+    real = hal.joints.write
+
+    def write(goals):
+        order.append(("goals", hal.clock.now_s()))
+        real(goals)
+    hal.joints.write = write
+
+    class Lines(Telemetry):
+        def write(self, kind, record):
+            order.append((kind, hal.clock.now_s()))
+    res = Firmware(board12, hal, telemetry=Lines(None), log=quiet()).run(2)
+    assert res.exit_code == 0 and len(res.cycles) == 2
+    first = next(k for k, (kind, _) in enumerate(order) if kind == "cycle")
+    kind, t_s = order[first - 1]
+    assert kind == "goals" and t_s == order[first][1]      # the same tick's goals, before it
+    assert order[first + 1][0] == "goals" and order[first + 1][1] > t_s
