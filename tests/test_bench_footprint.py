@@ -28,3 +28,34 @@ def test_a_tree_to_compare_with_must_be_a_polypod_checkout(tmp_path, capsys):
     (tmp_path / "pyproject.toml").write_text('[project]\nname = "other"\nversion = "1"\n')
     with pytest.raises(ValueError, match="installs no polypod package"):
         bench_footprint._install(str(tmp_path), str(tmp_path / "site"))
+
+
+def test_the_allocation_counter_counts_each_allocation_and_nothing_else(tmp_path):
+    import shutil
+    import subprocess
+    import sys
+    from polypod.lab import bench_alloc
+    if not shutil.which("cc"):
+        pytest.skip("no C compiler for the counting shim (the bench then says so)")
+    lib = bench_alloc._compile_shim(str(tmp_path))
+    child = ("import ctypes\n"
+             "n = ctypes.c_ulong.in_dll(ctypes.CDLL(None), 'polypod_allocations')\n"
+             "times, keep = [None] * 1000, []\n"
+             "def count(work):\n"
+             "    before = n.value\n"
+             "    work()\n"
+             "    return n.value - before\n"                  # reading the counter: one int object
+             "def nothing(): pass\n"
+             "def objects():\n"
+             "    for _ in times: keep.append(object())\n"
+             "def arithmetic():\n"
+             "    x = 0\n"
+             "    for _ in times: x = (x + 1) & 0x7F\n"       # integers to 128: never allocated
+             "count(arithmetic)\n"
+             "print(count(nothing), count(objects), count(arithmetic))\n")
+    env = dict(os.environ, LD_PRELOAD=lib, PYTHONMALLOC="malloc")
+    out = subprocess.run([sys.executable, "-c", child], env=env, capture_output=True, text=True, check=True).stdout
+    probe, objects, arithmetic = map(int, out.split())
+    assert probe == 1
+    assert 1000 + probe <= objects <= 1000 + probe + 40     # the objects, and the list growing (~30 times)
+    assert arithmetic == probe + 1                           # the loop's list iterator

@@ -63,4 +63,7 @@ def bench_cmd(args) -> int:
     quick = {"rounds": 1, "rates_hz": (50,), "window_s": 3.0} if args.quick else {"rounds": 3}
     for line in footprint(names[0], args.against, **quick):
         print(f"  {line}")
+    from polypod.lab.bench_alloc import run as allocations
+    for line in allocations(names[0]):
+        print(f"  {line}")
     return 0

@@ -14,6 +14,7 @@ Figures only, no pass or fail.
 """
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import signal
@@ -40,14 +41,25 @@ def _cpu_s(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")   # utime, stime
 
 
+@contextlib.contextmanager
+def emulated_board(board_name: str, folder: str, env: dict | None = None):
+    """A `polypod emulate` of the board running in `folder`: yields the board file that
+    points at it; the emulator stops on leaving."""
+    emu = subprocess.Popen([sys.executable, "-m", "polypod", "emulate", "--board", board_name, "--dir", folder],
+                           env=env, text=True, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
+                           stdin=subprocess.DEVNULL)
+    try:
+        yield next(line.split()[1] for line in emu.stdout if line.startswith("board:"))
+    finally:
+        emu.send_signal(signal.SIGINT)
+        emu.wait(timeout=30)
+
+
 def walk(env: dict, board_name: str, rate_hz: int, window_s: float = WINDOW_S) -> dict:
     """One `run --hardware` against its own `polypod emulate`, watched from outside."""
     py = [sys.executable, "-m", "polypod"]
     with tempfile.TemporaryDirectory(prefix="polypod-bench-fp-") as tmp:
-        emu = subprocess.Popen([*py, "emulate", "--board", board_name, "--dir", tmp], env=env, text=True,
-                               stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, stdin=subprocess.DEVNULL)
-        try:
-            board_path = next(line.split()[1] for line in emu.stdout if line.startswith("board:"))
+        with emulated_board(board_name, tmp, env) as board_path:
             sets = ("--set", f"loop.rate_hz={rate_hz}", *(FAST if rate_hz > 50 else ()))
             t_spawn = time.time()
             fw = subprocess.Popen([*py, "run", "--hardware", "--board", board_path, "--cycles", "0", "--json",
@@ -60,9 +72,6 @@ def walk(env: dict, board_name: str, rate_hz: int, window_s: float = WINDOW_S) -
             memory = process_memory_mib(fw.pid)
             fw.send_signal(signal.SIGINT)
             out, err = fw.communicate(timeout=60)
-        finally:
-            emu.send_signal(signal.SIGINT)
-            emu.wait(timeout=30)
     try:
         summary = json.loads(out)["summary"]
     except (ValueError, KeyError):
@@ -113,10 +122,11 @@ def run(board_name: str, against: str | None = None, rounds: int = 2, rates_hz=R
              f"{rounds} runs each, alternating ({window_s:g} s windows after {WARMUP_S:g} s):"]
     for side in sides:
         for rate in rates_hz:
-            runs = walks[side, rate]
-            errors = [r["error"] for r in runs if "error" in r]
+            errors = [r["error"] for r in walks[side, rate] if "error" in r]
+            runs = [r for r in walks[side, rate] if "error" not in r]
             if errors:
-                lines.append(f"  {side}, {rate} Hz: did not walk: {errors[0]}")
+                lines.append(f"  {side}, {rate} Hz: {len(errors)} of {rounds} runs did not walk: {errors[0]}")
+            if not runs:
                 continue
             lines.append(f"  {side}, {rate} Hz: CPU {_fmt(runs, 'cpu_per_tick_ms', digits=3)} ms a tick "
                          f"({_fmt(runs, 'cpu_share', 100, 1)} % of a core), RSS {_fmt(runs, 'rss_mib', digits=0)} MiB,"
