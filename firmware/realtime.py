@@ -118,6 +118,16 @@ def enter(priority: int, cpus: tuple[int, ...] = ()) -> Realtime:
     return got
 
 
+def normal_scheduling() -> None:
+    """The calling thread back at normal scheduling: a thread beside the loop (a writer)
+    inherits the loop's SCHED_FIFO priority when the loop starts it, and must never
+    compete with it at that priority."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))   # 0: the calling thread
+    except (AttributeError, OSError):
+        pass
+
+
 def process_memory_mib(pid: int | str = "self", proc: str = "/proc") -> dict[str, float]:
     """{"resident": MiB, "locked": MiB} of a process (VmRSS, VmLck of its status file)."""
     out = {}

@@ -18,6 +18,7 @@ import threading
 from dataclasses import dataclass
 
 from polypod.boards.files import Stream
+from polypod.firmware.realtime import normal_scheduling
 
 SCHEMA_VERSION = 1      # the header's `schema`: raised when a key changes meaning or goes
 
@@ -134,6 +135,7 @@ class _Syncer(threading.Thread):
         self.start()
 
     def run(self) -> None:
+        normal_scheduling()
         while True:
             self.due.wait()
             self.due.clear()             # what is written after this is synced by the next pass

@@ -45,6 +45,7 @@ import struct
 import threading
 import time
 
+from polypod.firmware.realtime import normal_scheduling
 from polypod.firmware.telemetry import TelemetryError, _clean
 
 NAN = math.nan
@@ -416,10 +417,7 @@ class Recorder:
 
     # ------------------------------------------------------------ the writer thread
     def _write_all(self) -> None:
-        try:     # never at the loop's real-time priority (a unit that starts the process at SCHED_FIFO)
-            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
-        except (AttributeError, OSError):
-            pass
+        normal_scheduling()     # never at the loop's real-time priority
         while True:
             item = self._queue.get()
             if item[0] == "stop":
