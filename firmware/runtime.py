@@ -313,11 +313,11 @@ class Firmware:
         garbage collector's turn. Empties `records`."""
         if not records:
             return
-        while records:
-            rec = records.pop(0)
+        for rec in records:
             result.add(rec)
             self.telemetry.write("cycle", rec)
             self._log_cycle(rec)
+        records.clear()
         self.collector.collect()
 
     def _tick(self, w: "_Walk", t_g: float, now_s: float, reading, present, a_applied: float) -> None:
