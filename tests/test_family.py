@@ -46,7 +46,7 @@ def run(argv, capsys, stdin=None, monkeypatch=None):
 
 
 @pytest.mark.slow
-def test_a_labs_first_day_on_the_virtual_robot(robot, capsys, monkeypatch):
+def test_a_labs_first_day_on_the_virtual_robot(robot, capsys, monkeypatch, cli_env):
     board, path, port = robot.board, str(robot.board_path), robot.port
     baud = board.buses[0].baud
     product = {"centipede12_xl330": "XL330-M288-T", "centipede12_fsr": "AX-12A"}[board.name]
@@ -109,5 +109,10 @@ def test_a_labs_first_day_on_the_virtual_robot(robot, capsys, monkeypatch):
     if board.name.endswith("xl330"):
         assert "present_current" in out and "backup_ready" in out and "XL330-M288-T" in out
 
-    code, out, err = run(["run", "--hardware", "--board", path, "--cycles", "1", *SHORT], capsys)
-    assert code == 0 and "stop: completed" in out + err, out + err
+    # the walk in a process of its own, as on the robot: in this one its loop would share
+    # the interpreter with the virtual robot's threads, which a busy machine turns into
+    # missed periods that no robot has
+    import subprocess
+    walk = subprocess.run([sys.executable, "-m", "polypod", "run", "--hardware", "--board", path, "--cycles", "1",
+                           *SHORT], env=cli_env, capture_output=True, text=True, timeout=120)
+    assert walk.returncode == 0 and "stop: completed" in walk.stdout + walk.stderr, walk.stdout + walk.stderr
