@@ -67,7 +67,7 @@ def _child(backend: str, board_path: str) -> None:
     else:
         from polypod.backends import build_hal
         hal = build_hal(board, "hardware")
-    notes = array("Q", bytes(8 * 200_000))
+    notes = array("Q", bytes(8 * 100_000))     # the counter at each tick: room for 3 cycles at 400 Hz
     at = [0]
 
     def probe(*_):
@@ -83,8 +83,8 @@ def _child(backend: str, board_path: str) -> None:
     print(statistics.median(per_tick), statistics.fmean(per_tick), per_tick[-1], len(per_tick))
 
 
-def _count(lib: str, backend: str, board_path: str, env: dict | None = None) -> tuple:
-    env = dict(env or os.environ, LD_PRELOAD=lib, PYTHONMALLOC="malloc")
+def _count(lib: str, backend: str, board_path: str) -> tuple:
+    env = dict(os.environ, LD_PRELOAD=lib, PYTHONMALLOC="malloc")
     done = subprocess.run([sys.executable, "-m", "polypod.lab.bench_alloc", backend, board_path], env=env,
                           capture_output=True, text=True, timeout=300)
     if done.returncode:
