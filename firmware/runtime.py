@@ -330,9 +330,6 @@ class Firmware:
         self.contact.add(w.stance, reading.states, (t_g % self.gait.period_s) / self.gait.period_s)
         if hooks.probe is not None:
             hooks.probe(t_g, w.stance, reading, w.goals)
-        if hooks.recorder is not None:
-            hooks.recorder.tick(t_g, now_s, w.goals, self.latest, w.stance, reading, a_applied, w.blend.target_rad,
-                                self.loop, hal.head_pose(), hal.health)
         w.cyc.add(reading.counts, w.blend.target_rad, a_applied)
         w.win_sum, w.win_n = w.win_sum + a_applied, w.win_n + 1
         try:
@@ -346,6 +343,9 @@ class Firmware:
             self._record_events(w.cyc, [{"kind": "stall", "joint": e.joint, "message": str(e)}], pub)
             self.monitor.reset()
         self._send(w.goals)
+        if hooks.recorder is not None:     # after the write: its copies (and each second the health) can wait
+            hooks.recorder.tick(t_g, now_s, w.goals, self.latest, w.stance, reading, a_applied, w.blend.target_rad,
+                                self.loop, hal.head_pose(), hal.health)
         w.goals, w.prev_goals = w.prev_goals, w.goals
         self._record_events(w.cyc, hal.drain_events(), pub)
         if pub is not None and pub.due(self.loop.k):
