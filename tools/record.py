@@ -87,14 +87,39 @@ def _ros_string(text: str) -> bytes:
     return struct.pack("<I", len(data)) + data
 
 
+# the standard messages' definitions: (type, its text) of each type used, ROS 1's; ROS 2's
+# (`polypod record export --ros2`) differ only in the header and the quaternion's defaults
 HEADER = ("std_msgs/Header", "uint32 seq\ntime stamp\nstring frame_id")
-TF_SPEC = ("tf2_msgs/TFMessage", "ros1msg", msg_definition(
-    "geometry_msgs/TransformStamped[] transforms",
-    ("geometry_msgs/TransformStamped", "std_msgs/Header header\nstring child_frame_id\n"
-                                       "geometry_msgs/Transform transform"), HEADER,
-    ("geometry_msgs/Transform", "geometry_msgs/Vector3 translation\ngeometry_msgs/Quaternion rotation"),
-    ("geometry_msgs/Vector3", "float64 x\nfloat64 y\nfloat64 z"),
-    ("geometry_msgs/Quaternion", "float64 x\nfloat64 y\nfloat64 z\nfloat64 w")), "ros1")
+JOINT_STATE = "std_msgs/Header header\nstring[] name\nfloat64[] position\nfloat64[] velocity\nfloat64[] effort"
+TF_MESSAGE = "geometry_msgs/TransformStamped[] transforms"
+TRANSFORM_STAMPED = ("geometry_msgs/TransformStamped", "std_msgs/Header header\nstring child_frame_id\n"
+                                                        "geometry_msgs/Transform transform")
+TRANSFORM = (("geometry_msgs/Transform", "geometry_msgs/Vector3 translation\ngeometry_msgs/Quaternion rotation"),
+             ("geometry_msgs/Vector3", "float64 x\nfloat64 y\nfloat64 z"))
+QUATERNION = ("geometry_msgs/Quaternion", "float64 x\nfloat64 y\nfloat64 z\nfloat64 w")
+DIAGNOSTIC_ARRAY = "std_msgs/Header header\ndiagnostic_msgs/DiagnosticStatus[] status"
+DIAGNOSTIC_TYPES = (("diagnostic_msgs/DiagnosticStatus", "byte OK=0\nbyte WARN=1\nbyte ERROR=2\nbyte STALE=3\n"
+                     "byte level\nstring name\nstring message\nstring hardware_id\ndiagnostic_msgs/KeyValue[] values"),
+                    ("diagnostic_msgs/KeyValue", "string key\nstring value"))
+TF_SPEC = ("tf2_msgs/TFMessage", "ros1msg", msg_definition(TF_MESSAGE, TRANSFORM_STAMPED, HEADER, *TRANSFORM,
+                                                           QUATERNION), "ros1")
+ROS2_TIME = ("builtin_interfaces/Time", "int32 sec\nuint32 nanosec")
+ROS2_HEADER = ("std_msgs/Header", "builtin_interfaces/Time stamp\nstring frame_id")
+ROS2_TRANSFORM = [TRANSFORM_STAMPED, ROS2_HEADER, ROS2_TIME, *TRANSFORM,
+                  ("geometry_msgs/Quaternion", "float64 x 0\nfloat64 y 0\nfloat64 z 0\nfloat64 w 1")]
+# topic -> (ROS 2 type, its definition, the types it uses)
+ROS2_TYPES = {
+    "/joint_states": ("sensor_msgs/msg/JointState", JOINT_STATE, [ROS2_HEADER, ROS2_TIME]),
+    "/tf": ("tf2_msgs/msg/TFMessage", TF_MESSAGE, ROS2_TRANSFORM),
+    "/tf_static": ("tf2_msgs/msg/TFMessage", TF_MESSAGE, ROS2_TRANSFORM),
+    "/diagnostics": ("diagnostic_msgs/msg/DiagnosticArray", DIAGNOSTIC_ARRAY,
+                     [ROS2_HEADER, ROS2_TIME, *DIAGNOSTIC_TYPES]),
+    "/robot_description": ("std_msgs/msg/String", "string data", []),
+    "/cycle": ("std_msgs/msg/String", "string data", []),
+    "/log": ("rcl_interfaces/msg/Log", "byte DEBUG=10\nbyte INFO=20\nbyte WARN=30\nbyte ERROR=40\nbyte FATAL=50\n"
+             "builtin_interfaces/Time stamp\nuint8 level\nstring name\nstring msg\nstring file\nstring function\n"
+             "uint32 line", [ROS2_TIME]),
+}
 _STAMP = struct.Struct("<IIII")      # a header: seq, stamp (sec, nsec), its frame_id's length
 _POSE = struct.Struct("<7d")         # translation, rotation (x y z w)
 OK, WARN, ERROR, STALE = 0, 1, 2, 3  # diagnostic_msgs/DiagnosticStatus levels
@@ -201,17 +226,12 @@ class Channels:
                 (per_leg, _fields("float64", legs)), (leg_states, _fields("int8", legs))), "ros1"),
             "/loop": ("polypod/Loop", "ros1msg", "float64 t_s\nfloat64 a_v_deg\nfloat64 a_v_target_deg\n"
                       "float64 lateness_ms\nuint32 overruns\nuint32 missed_periods", "ros1"),
-            "/joint_states": ("sensor_msgs/JointState", "ros1msg", msg_definition(
-                "std_msgs/Header header\nstring[] name\nfloat64[] position\nfloat64[] velocity\nfloat64[] effort",
-                HEADER), "ros1"),
+            "/joint_states": ("sensor_msgs/JointState", "ros1msg", msg_definition(JOINT_STATE, HEADER), "ros1"),
             "/robot_description": ("std_msgs/String", "ros1msg", "string data", "ros1"),
             "/tf": TF_SPEC,
             "/tf_static": TF_SPEC,
-            "/diagnostics": ("diagnostic_msgs/DiagnosticArray", "ros1msg", msg_definition(
-                "std_msgs/Header header\ndiagnostic_msgs/DiagnosticStatus[] status", HEADER,
-                ("diagnostic_msgs/DiagnosticStatus", "byte OK=0\nbyte WARN=1\nbyte ERROR=2\nbyte STALE=3\n"
-                 "byte level\nstring name\nstring message\nstring hardware_id\ndiagnostic_msgs/KeyValue[] values"),
-                ("diagnostic_msgs/KeyValue", "string key\nstring value")), "ros1"),
+            "/diagnostics": ("diagnostic_msgs/DiagnosticArray", "ros1msg",
+                             msg_definition(DIAGNOSTIC_ARRAY, HEADER, *DIAGNOSTIC_TYPES), "ros1"),
             "/cycle": ("polypod.Cycle", "jsonschema", json.dumps(_cycle_schema(legs)), "json"),
             "/log": ("foxglove.Log", "jsonschema", json.dumps(LOG_SCHEMA), "json"),
         }

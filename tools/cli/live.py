@@ -41,10 +41,11 @@ from polypod.cli.common import add_log_options, log_level, number
 from polypod.firmware.publish import MAX_MESSAGE_BYTES, SERVICE_SOCKET, default_socket_path
 from polypod.live_gate import Gate, peer_refusal
 from polypod.live_hub import MAX_CLIENTS, Client, Hub, log
+from polypod.record import HEALTH_PERIOD_S
 
 WRITE_TIMEOUT_S = 10.0       # a page that takes no data this long is closed
 RECONNECT_S = 0.5
-HEALTH_PERIOD_NS = 1_000_000_000   # /diagnostics at most this often, as a recording has them
+HEALTH_PERIOD_NS = round(HEALTH_PERIOD_S * 1e9)   # /diagnostics at most this often, as a recording has them
 
 
 def _install_hint() -> str:

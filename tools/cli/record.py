@@ -17,33 +17,8 @@ import os
 import sys
 
 from polypod.boards.files import STDOUT, Stream
-from polypod.cli.common import refuse_overwrite
+from polypod.cli.common import add_force_option, refuse_overwrite
 
-TIME = "builtin_interfaces/Time", "int32 sec\nuint32 nanosec"
-HEADER = "std_msgs/Header", "builtin_interfaces/Time stamp\nstring frame_id"
-TRANSFORM = [("geometry_msgs/TransformStamped", "std_msgs/Header header\nstring child_frame_id\n"
-                                                "geometry_msgs/Transform transform"), HEADER, TIME,
-             ("geometry_msgs/Transform", "geometry_msgs/Vector3 translation\ngeometry_msgs/Quaternion rotation"),
-             ("geometry_msgs/Vector3", "float64 x\nfloat64 y\nfloat64 z"),
-             ("geometry_msgs/Quaternion", "float64 x 0\nfloat64 y 0\nfloat64 z 0\nfloat64 w 1")]
-# topic -> (ROS 2 type, its definition, the types it uses)
-ROS2_TYPES = {
-    "/joint_states": ("sensor_msgs/msg/JointState", "std_msgs/Header header\nstring[] name\nfloat64[] position\n"
-                      "float64[] velocity\nfloat64[] effort", [HEADER, TIME]),
-    "/tf": ("tf2_msgs/msg/TFMessage", "geometry_msgs/TransformStamped[] transforms", TRANSFORM),
-    "/tf_static": ("tf2_msgs/msg/TFMessage", "geometry_msgs/TransformStamped[] transforms", TRANSFORM),
-    "/diagnostics": ("diagnostic_msgs/msg/DiagnosticArray", "std_msgs/Header header\n"
-                     "diagnostic_msgs/DiagnosticStatus[] status",
-                     [HEADER, TIME, ("diagnostic_msgs/DiagnosticStatus", "byte OK=0\nbyte WARN=1\nbyte ERROR=2\n"
-                                     "byte STALE=3\nbyte level\nstring name\nstring message\nstring hardware_id\n"
-                                     "diagnostic_msgs/KeyValue[] values"),
-                      ("diagnostic_msgs/KeyValue", "string key\nstring value")]),
-    "/robot_description": ("std_msgs/msg/String", "string data", []),
-    "/cycle": ("std_msgs/msg/String", "string data", []),
-    "/log": ("rcl_interfaces/msg/Log", "byte DEBUG=10\nbyte INFO=20\nbyte WARN=30\nbyte ERROR=40\nbyte FATAL=50\n"
-             "builtin_interfaces/Time stamp\nuint8 level\nstring name\nstring msg\nstring file\nstring function\n"
-             "uint32 line", [TIME]),
-}
 LOG_LEVELS = {1: 10, 2: 20, 3: 30, 4: 40, 5: 50}       # foxglove.Log's levels -> rcl_interfaces/Log's
 
 
@@ -57,23 +32,23 @@ def register(sub) -> None:
     r = verbs.add_parser("recover", help="write a finished copy of a recording cut short (a killed run's)")
     r.add_argument("file", metavar="FILE.mcap", help="the recording a run killed or cut short left")
     r.add_argument("--out", metavar="FILE", help="the finished file (default: FILE with .recovered.mcap)")
-    r.add_argument("--force", action="store_true", help="replace an --out file that is there")
+    add_force_option(r)
     r.set_defaults(func=recover)
     e = verbs.add_parser("export", help="write a recording's standard messages as a ROS 2 MCAP file")
     e.add_argument("--ros2", required=True, metavar="FILE.mcap", help="the recording to export")
     e.add_argument("--out", metavar="FILE", help="the ROS 2 file (default: FILE with .ros2.mcap)")
-    e.add_argument("--force", action="store_true", help="replace an --out file that is there")
+    add_force_option(e)
     e.set_defaults(func=export_ros2)
     v = verbs.add_parser("preview", help="polypod's own picture of a recording: the robot at one tick, A_v, contacts")
     v.add_argument("file", metavar="FILE.mcap", help="a recording of polypod run --record")
     v.add_argument("--out", required=True, metavar="PNG", help="the picture (- for standard output)")
     v.add_argument("--at-s", type=float, default=None, metavar="T", help="the gait time shown (default: the last tick)")
-    v.add_argument("--force", action="store_true", help="replace an --out file that is there")
+    add_force_option(v)
     v.set_defaults(func=preview)
     lay = verbs.add_parser("layout", help="the Foxglove layout of a board's recordings and live runs")
     lay.add_argument("--board", default="centipede12", help="board name or .toml path (default centipede12)")
     lay.add_argument("--out", required=True, metavar="FILE.json", help="the layout file (- for standard output)")
-    lay.add_argument("--force", action="store_true", help="replace an --out file that is there")
+    add_force_option(lay)
     lay.set_defaults(func=write_layout)
 
 
@@ -163,7 +138,7 @@ def export_ros2(args) -> int:
         from polypod import install_hint
         raise ValueError(f"export --ros2 needs the mcap, mcap-ros1-support and mcap-ros2-support packages: "
                          f"{install_hint('ros2')}") from None
-    from polypod.record import msg_definition
+    from polypod.record import ROS2_TYPES, msg_definition
     src = args.ros2
     out = args.out or _beside(src, ".ros2.mcap")
     refuse_overwrite({"--out": out}, {"recording": src}, force=args.force)
