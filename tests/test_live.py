@@ -337,6 +337,7 @@ def test_a_full_socket_takes_the_newest_page_and_an_oversized_record_is_said(tmp
         def emit(self, record):
             self.lines.append(record.getMessage())
     log = logging.getLogger("polypod.test.publish")
+    log.setLevel(logging.INFO)     # its own: a command run in-process by an earlier test may have quieted "polypod"
     handler = Lines()
     log.addHandler(handler)
     pub = Publisher(live_socket(tmp_path), log=log)
