@@ -37,15 +37,19 @@ class WallClock:
         self.skew += max(0.0, deadline_s - self.now_s())
 
 
+def ideal_loopback(board, clock=None):
+    """The loopback HAL whose toes read the gait's ideal stance: a backend that costs nothing."""
+    from polypod.firmware.gait import Gait
+    from polypod.hal.loopback import LoopbackHal
+    gait = Gait(board)
+    return LoopbackHal(board, pattern=lambda t: [int(s) for s in gait.targets(t, 0.0)[1]], clock=clock)
+
+
 def firmware_tick(board) -> tuple[float, float]:
     """Median and p99 (ms) of the firmware's own work per tick: gait, contact ratio,
     controller, safety, telemetry, with a backend that costs nothing."""
-    from polypod.firmware.gait import Gait
     from polypod.firmware.runtime import Firmware
-    from polypod.hal.loopback import LoopbackHal
-    gait = Gait(board)
-    ideal = lambda t: [int(s) for s in gait.targets(t, 0.0)[1]]  # noqa: E731
-    hal = LoopbackHal(board, pattern=ideal, clock=WallClock())
+    hal = ideal_loopback(board, WallClock())
     res = Firmware(board, hal, log=_quiet()).run(20)
     p50 = statistics.median(c["loop"]["compute_ms"]["p50"] for c in res.cycles)
     p99 = statistics.median(c["loop"]["compute_ms"]["p99"] for c in res.cycles)
@@ -74,13 +78,9 @@ def recording_cost(board, rounds: int = 2, cycles: int = 10) -> dict[str, tuple[
     import os
     import resource
     import tempfile
-    from polypod.firmware.gait import Gait
     from polypod.firmware.runtime import Firmware, Hooks
     from polypod.firmware.telemetry import Telemetry
-    from polypod.hal.loopback import LoopbackHal
     from polypod.record import Recorder
-    gait = Gait(board)
-    ideal = lambda t: [int(s) for s in gait.targets(t, 0.0)[1]]  # noqa: E731
     p99, cpu = ([], []), ([], [])
     with tempfile.TemporaryDirectory() as tmp:
         for r in range(rounds):
@@ -89,7 +89,7 @@ def recording_cost(board, rounds: int = 2, cycles: int = 10) -> dict[str, tuple[
                 if recording:
                     rec = Recorder(os.path.join(tmp, "bench.mcap"), board)
                     telemetry = rec.attach(telemetry, log)
-                hal = LoopbackHal(board, pattern=ideal, clock=NappingClock())
+                hal = ideal_loopback(board, NappingClock())
                 fw = Firmware(board, hal, telemetry=telemetry, log=log, hooks=Hooks(recorder=rec))
                 before = resource.getrusage(resource.RUSAGE_SELF)
                 res = fw.run(cycles)

@@ -56,14 +56,11 @@ def _child(backend: str, board_path: str) -> None:
     from array import array
     from polypod import boards
     from polypod.firmware.runtime import Firmware, Hooks
-    from polypod.lab.bench import _quiet
+    from polypod.lab.bench import _quiet, ideal_loopback
     counter = ctypes.c_ulong.in_dll(ctypes.CDLL(None), "polypod_allocations")
     board = boards.load_board(board_path)
     if backend == "loopback":
-        from polypod.firmware.gait import Gait
-        from polypod.hal.loopback import LoopbackHal
-        gait = Gait(board)
-        hal = LoopbackHal(board, pattern=lambda t: [int(s) for s in gait.targets(t, 0.0)[1]])
+        hal = ideal_loopback(board)
     else:
         from polypod.backends import build_hal
         hal = build_hal(board, "hardware")

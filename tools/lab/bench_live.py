@@ -26,15 +26,12 @@ def _free_port(kind) -> int:
 
 
 def _walk(board, path: str | None) -> tuple[float, int, int]:
-    from polypod.firmware.gait import Gait
     from polypod.firmware.publish import Publisher
     from polypod.firmware.runtime import Firmware
     from polypod.firmware.telemetry import Telemetry
     from polypod.hal.interfaces import MonotonicClock
-    from polypod.hal.loopback import LoopbackHal
-    from polypod.lab.bench import _quiet
-    gait = Gait(board)
-    hal = LoopbackHal(board, pattern=lambda t: [int(s) for s in gait.targets(t, 0.0)[1]], clock=MonotonicClock())
+    from polypod.lab.bench import _quiet, ideal_loopback
+    hal = ideal_loopback(board, MonotonicClock())
     pub = Publisher(path) if path else None
     res = Firmware(board, hal, telemetry=Telemetry(None, pub), log=_quiet()).run(WALK_CYCLES)
     if pub is not None:
