@@ -256,8 +256,7 @@ class Firmware:
         closed: list[dict] = []     # cycle records, written once this tick's goals are out
         while True:
             t_g = (loop.k - w.k0) * self.dt
-            reading = hal.contacts.read()
-            present = hal.joints.read()
+            reading, present = hal.read()
             now_s = hal.clock.now_s()
             self.latest.update(present, now_s)
             a_applied = w.blend.step((loop.k - w.last_k) * self.dt)

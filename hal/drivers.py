@@ -1,6 +1,10 @@
 """The hardware drivers a board can name, by the names it uses: a bus's
 `buses.NAME.driver` and the toe sensors' `sensors.driver`.
 
+A bus driver is a joints backend (`DynamixelJoints`): its lifecycle (configure,
+activate, deactivate, close), `request` (this tick's reads sent ahead, so the replies
+travel while the toes are read), `read`, `write` and `health`.
+
 A toe-sensor driver is a module of `polypod.hal` with its contacts backend class
 (`I2CContacts`'s subclass, named here), `identify(bus, address)` (what `doctor` asks
 of a chip) and `i2c_transactions(board, bits_ms)` (its part of the bus budget). The

@@ -108,6 +108,9 @@ class _Servo:
     dropped: int = 0
     clamping: bool = False
 
+    def __post_init__(self):
+        self.present_addr = self.model.role("present").addr    # read every few ticks: looked up once
+
     @property
     def name(self) -> str:
         return self.joint.name
@@ -129,6 +132,7 @@ class _Bus:
     next_ax: int = 0
     xl_health_t: float = -math.inf
     failing_since: float | None = None
+    reads: list | None = None                           # this tick's reads, when `request` chose them
 
 
 class DynamixelJoints:
@@ -156,6 +160,7 @@ class DynamixelJoints:
         self.clamps_by_joint = {j.name: 0 for j in board.joints}
         self._out: list[float | None] = [None] * len(self.servos)
         self._pose: list[float] | None = None
+        self._now = 0.0       # the time `request` chose the tick's reads at
 
     # ---------------------------------------------------------- lifecycle
     def configure(self) -> None:
@@ -354,6 +359,21 @@ class DynamixelJoints:
             raise HalFault(f"bus {bus.cfg.name} ({bus.cfg.device}): sync writes failing for "
                            f"{now - bus.failing_since:.2f} s: check the USB adapter", bus.cfg.name)
 
+    def request(self) -> None:
+        """Choose this tick's reads and send each bus's first one ahead, if it is a 1.0 READ
+        (the SDK's 2.0 sync read is not split): its reply travels while the toe sensors are
+        read (HardwareHal.read), and `read` takes it."""
+        if self._pose is not None:
+            return
+        self._now = now = self.clock.now_s()
+        for bus in self.buses:
+            if bus.port is None:
+                continue
+            bus.port.await_replies_for(self.read_allowance_ms.get(bus.cfg.name))
+            bus.reads = self._choose_reads(bus, now)
+            if bus.reads and bus.reads[0][0] == "ax":
+                bus.port.ask(bus.reads[0][1].id, *self._ax_span(bus.reads[0][1], now)[1:])
+
     def read(self) -> list[float | None]:
         """Present angles read this tick (None elsewhere); after activate, the whole pose."""
         if self._pose is not None:
@@ -362,54 +382,69 @@ class DynamixelJoints:
         out = self._out
         for k in range(len(out)):
             out[k] = None
-        now = self.clock.now_s()
+        requested = any(bus.reads is not None for bus in self.buses)
+        now = self._now if requested else self.clock.now_s()
         for bus in self.buses:
             port = bus.port
             if port is None:
                 continue
             # a reply late from the tty layer under load is still taken, within the
-            # bus time the tick reserves for this bus's reads
+            # bus time the tick reserves for this bus's reads (from the request sent ahead)
             late = port.late_replies
-            port.await_replies_for(self.read_allowance_ms.get(bus.cfg.name))
+            reads, bus.reads = bus.reads, None
+            if reads is None:
+                port.await_replies_for(self.read_allowance_ms.get(bus.cfg.name))
+                reads = self._choose_reads(bus, now)
             try:
-                self._read_bus(bus, now, out)
+                for kind, *what in reads:
+                    if kind == "ax":
+                        self._ax_read(bus, what[0], now, out)
+                    else:
+                        group, positions, health = what
+                        self._xl_sync_read(bus, group, now, out, positions=positions, health=health)
             finally:
                 port.await_replies_for(None)
                 self.counters["late_replies"] += port.late_replies - late
         return list(out)
 
-    def _read_bus(self, bus: _Bus, now: float, out: list) -> None:
+    def _choose_reads(self, bus: _Bus, now: float) -> list[tuple]:
+        """The bus's reads this tick, in order: ("ax", servo) or ("xl", group, positions, health)."""
+        reads = []
         if self.sync_read_xl and bus.xl:
             health = now - bus.xl_health_t >= HEALTH_PERIOD_S
             if health:
                 bus.xl_health_t = now
-            self._xl_sync_read(bus, [s for s in bus.xl if not s.faulted], now, out, positions=True, health=health)
+            reads.append(("xl", [s for s in bus.xl if not s.faulted], True, health))
         # the one other transaction of this tick
         failing = [s for s in bus.servos if s.failing_since is not None and not s.faulted
                    and not (self.sync_read_xl and s.model.protocol == 2)]
         if failing:
             s = min(failing, key=lambda s: s.failing_since)
             self.counters["retries"] += 1
-            if s.model.protocol == 1:
-                self._ax_read(bus, s, now, out)
-            else:
-                self._xl_sync_read(bus, [s], now, out, positions=False, health=True)
-            return
-        if bus.xl and not self.sync_read_xl and now - bus.xl_health_t >= xl_read_period_s(bus.cfg):
+            reads.append(("ax", s) if s.model.protocol == 1 else ("xl", [s], False, True))
+        elif bus.xl and not self.sync_read_xl and now - bus.xl_health_t >= xl_read_period_s(bus.cfg):
             bus.xl_health_t = now
-            self._xl_sync_read(bus, [s for s in bus.xl if not s.faulted], now, out, positions=False, health=True)
-            return
-        n = len(bus.ax)
-        for _ in range(n):                  # round-robin: each AX every n ticks
-            s = bus.ax[bus.next_ax]
-            bus.next_ax = (bus.next_ax + 1) % n
-            if not s.faulted:
-                self._ax_read(bus, s, now, out)
-                return
+            reads.append(("xl", [s for s in bus.xl if not s.faulted], False, True))
+        else:
+            n = len(bus.ax)
+            for _ in range(n):                  # round-robin: each AX every n ticks
+                s = bus.ax[bus.next_ax]
+                bus.next_ax = (bus.next_ax + 1) % n
+                if not s.faulted:
+                    reads.append(("ax", s))
+                    break
+        return reads
+
+    @staticmethod
+    def _ax_span(s: _Servo, now: float) -> tuple[bool, int, int]:
+        """(health due, address, size) of a 1.0 servo's read: its position, and about once
+        a health period its voltage and temperature along."""
+        if now - s.health_t >= HEALTH_PERIOD_S:
+            return (True, *health_span(s.model))
+        return False, s.present_addr, s.model.position_size
 
     def _ax_read(self, bus: _Bus, s: _Servo, now: float, out: list) -> None:
-        health = now - s.health_t >= HEALTH_PERIOD_S
-        addr, size = health_span(s.model) if health else (s.model.role("present").addr, s.model.position_size)
+        health, addr, size = self._ax_span(s, now)
         value, error = bus.port.read_status(s.id, 1, addr, size)
         self.counters["transactions"] += 1
         if value is None:

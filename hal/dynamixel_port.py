@@ -12,6 +12,7 @@ from __future__ import annotations
 import errno
 import os
 import select
+import time
 from pathlib import Path
 
 from polypod.hal.dynamixel_table import AX_BAD_READ, AX_BAD_WRITE, XL_ERRNUM_MASK
@@ -98,11 +99,16 @@ def _port_class():
                     self.took(data)
                 return data
 
-            def took(self, data: bytes) -> None:
-                """Bytes of a reply came: kept for the echo check, counted if late."""
+            def getCurrentTime(self):
+                # the SDK's is the wall clock (time.time), which NTP may step: a timeout is monotonic
+                return time.monotonic() * 1e3
+
+            def took(self, data: bytes, waited: bool = True) -> None:
+                """Bytes of a reply came: kept for the echo check, counted if late. Bytes found
+                waiting (`waited` False: a request sent ahead) may have come at any time since."""
                 if len(self.read_back) < 2 * len(self.last_packet):
                     self.read_back += data
-                if not self._late_counted and self.getTimeSinceStart() > self.own_timeout_ms:
+                if waited and not self._late_counted and self.getTimeSinceStart() > self.own_timeout_ms:
                     self._late_counted = True
                     self.late_replies += 1
 
@@ -182,6 +188,7 @@ class DxlPort:
         self.last_result = 0
         self.last_error = 0
         self._requests: dict[tuple[int, int, int], bytes] = {}     # the 1.0 read requests, built once
+        self._asked: tuple[int, int, int] | None = None             # a 1.0 read sent ahead (ask)
         # the USB latency timer, where the system has one: how long the adapter may hold a reply
         self.usb_latency_ms = float(latency_timer_ms(device) or 0)
 
@@ -218,7 +225,6 @@ class DxlPort:
     def settle(self) -> None:
         """After a failed transaction: let a late reply arrive, then drop it, so an
         immediate retry cannot take it for its own answer."""
-        import time
         time.sleep(max(0.002, 2e-3 * self.latency_ms))
         self.port.clearPort()
 
@@ -232,7 +238,6 @@ class DxlPort:
     def stray_bytes(self, wait_ms: float) -> int:
         """Bytes that arrive within `wait_ms` after a transaction ended, read and dropped:
         after a whole reply, nothing should (a second servo answering to the same ID)."""
-        import time
         ser = self.port.ser
         n, deadline = 0, time.monotonic() + wait_ms / 1e3
         while (left := deadline - time.monotonic()) > 0:
@@ -306,6 +311,7 @@ class DxlPort:
         if protocol == 1:
             data, result, error = self._read1(dxl_id, addr, size)
         else:
+            self._forget_asked()
             data, result, error = self.ph[2].readTxRx(self.port, dxl_id, addr, size)
         self.last_result, self.last_error = result, error
         if result != 0:
@@ -315,25 +321,53 @@ class DxlPort:
             return None, error
         return int.from_bytes(bytes(data), "little"), error
 
-    def _read1(self, dxl_id: int, addr: int, size: int) -> tuple[bytes, int, int]:
-        """A 1.0 READ (dynamixel_wire): (data, SDK result code, status error byte), with the
-        SDK's timeout (the reply's length) on the SDK's port."""
+    def ask(self, dxl_id: int, addr: int, size: int) -> None:
+        """Send a 1.0 READ now, so its reply travels while the caller does other work; the
+        next `read_status` of the same item takes the reply. That read must come next: any
+        other read first settles the line and drops the reply."""
+        self._asked = (dxl_id, addr, size) if self._send1(dxl_id, addr, size) else None
+
+    def _forget_asked(self) -> None:
+        """Another read than the one sent ahead: its reply, on its way, must not be taken for this one's."""
+        if self._asked is not None:
+            self._asked = None
+            self.settle()
+
+    def _send1(self, dxl_id: int, addr: int, size: int) -> bool:
         port = self.port
         request = self._requests.get((dxl_id, addr, size))
         if request is None:
             request = self._requests[dxl_id, addr, size] = read_request1(dxl_id, addr, size)
         port.clearPort()
         if port.writePort(request) != len(request):
-            return b"", COMM_TX_FAIL, 0
+            return False
         port.setPacketTimeout(6 + size)
+        return True
+
+    def _read1(self, dxl_id: int, addr: int, size: int) -> tuple[bytes, int, int]:
+        """A 1.0 READ (dynamixel_wire): (data, SDK result code, status error byte), with the
+        SDK's timeout (the reply's length) on the SDK's port. A read sent ahead by `ask`
+        takes first what is waiting, whatever the time: it came while the caller worked."""
+        port = self.port
+        waiting = self._asked == (dxl_id, addr, size)
+        if waiting:
+            self._asked = None
+        else:
+            self._forget_asked()
+            if not self._send1(dxl_id, addr, size):
+                return b"", COMM_TX_FAIL, 0
         deadline_ms = port.packet_start_time + port.packet_timeout
         fd, got, want = port.ser.fd, bytearray(), 6 + size
         while True:
-            left_ms = deadline_ms - port.getCurrentTime()
-            if left_ms <= 0 or not select.select([fd], [], [], min(left_ms, 100.0) / 1e3)[0]:
-                return b"", COMM_RX_CORRUPT if got else COMM_RX_TIMEOUT, 0
-            data = _read_ready(port.ser, max(1, want - len(got)))
-            port.took(data)
+            if waiting and (data := _read_now(port.ser, want)):
+                port.took(data, waited=False)
+            else:
+                left_ms = deadline_ms - port.getCurrentTime()
+                if left_ms <= 0 or not select.select([fd], [], [], min(left_ms, 100.0) / 1e3)[0]:
+                    return b"", COMM_RX_CORRUPT if got else COMM_RX_TIMEOUT, 0
+                data = _read_ready(port.ser, max(1, want - len(got)))
+                port.took(data)
+            waiting = False
             got += data
             found, packet = take_status1(got, dxl_id)
             if found == "ok":
@@ -418,6 +452,7 @@ class DxlPort:
         from dynamixel_sdk.protocol2_packet_handler import PKT_ERROR, PKT_ID, PKT_LENGTH_H, PKT_LENGTH_L, PKT_PARAMETER0
         ph, port = self.ph[2], self.port
         out: dict[int, tuple[int | None, int]] = {}
+        self._forget_asked()
         result = ph.syncReadTx(port, addr, size, list(ids), len(ids), False)
         self.last_result = result
         if result != 0:

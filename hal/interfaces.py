@@ -118,6 +118,10 @@ class Hal:
     def close(self) -> None:
         """Release devices (ports, buses)."""
 
+    def read(self) -> tuple[ContactReading, Sequence[float | None]]:
+        """The tick's read (ros2_control's): the toe readings, then the present angles."""
+        return self.contacts.read(), self.joints.read()
+
     def emit(self, kind: str, **data) -> None:
         self._events.append({"kind": kind, **data})
 

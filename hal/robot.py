@@ -84,6 +84,10 @@ class HardwareHal(Hal):
             from polypod.hal.mocap import PoseFeed
             self._feed = PoseFeed(mocap, said=lambda text: self.emit("mocap", message=text))
 
+    def read(self):
+        self.joints.request()     # the servo's reply travels while the toes are read
+        return self.contacts.read(), self.joints.read()
+
     def head_pose(self) -> tuple[float, ...] | None:
         return None if self._feed is None else self._feed.pose()
 

@@ -486,6 +486,43 @@ def test_a_reply_later_than_its_own_timeout_is_taken_within_the_ticks_read_allow
     assert port.port.packet_timeout == pytest.approx(0.26)
 
 
+def test_a_read_sent_ahead_is_taken_after_the_toes_whatever_the_time_and_asked_once(live, emu, board):
+    j, ev, clock = live
+    tick(j, clock)                                 # the XL health; leg_yaw_1 (ID 13) is next
+    emu.drain()
+    since, before = len(emu.log), j.counters["transactions"]
+    clock.advance(0.01)
+    j.request()                                    # its READ goes out now...
+    time.sleep(0.05)                               # ... and the toes take 50 ms: past its timeout and allowance
+    present = j.read()
+    k = board.joint_names.index("leg_yaw_1")
+    assert [board.joint_names[i] for i, p in enumerate(present) if p is not None] == ["leg_yaw_1"]
+    assert present[k] == ticks_to_joint(board.joints[k], emu.servo(13).present_ticks)
+    assert emu.count("read", since=since) == 1
+    assert (j.counters["transactions"] - before, j.counters["late_replies"], j.counters["dropped_replies"]) == (1, 0, 0)
+
+
+def test_another_read_than_the_one_sent_ahead_never_takes_its_reply(emu):
+    port = open_port(emu.path, 1_000_000, 1.0)
+    try:
+        emu.servo(13).present_ticks = 300
+        emu.servo(13).write(30, bytes([0x58, 0x02]))         # goal position 600
+        port.ask(13, 36, 2)                                   # its present position, on its way...
+        assert port.read(13, 1, 30, 2) == 600                 # ... is not the goal asked for next
+        assert port.read(13, 1, 36, 2) == 300
+    finally:
+        port.close()
+
+
+def test_the_hardware_hals_read_sends_the_servos_request_before_reading_the_toes(mocker):
+    from polypod.hal.robot import HardwareHal
+    hal = HardwareHal.__new__(HardwareHal)
+    parts = mocker.Mock()
+    hal.joints, hal.contacts = parts.joints, parts.contacts
+    assert hal.read() == (parts.contacts.read.return_value, parts.joints.read.return_value)
+    assert parts.mock_calls == [mocker.call.joints.request(), mocker.call.contacts.read(), mocker.call.joints.read()]
+
+
 def test_a_ticks_read_allowance_lengthens_only_a_shorter_timeout(emu):
     port = open_port(emu.path, 1_000_000, 1.0)
     try:
