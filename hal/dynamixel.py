@@ -360,9 +360,8 @@ class DynamixelJoints:
                            f"{now - bus.failing_since:.2f} s: check the USB adapter", bus.cfg.name)
 
     def request(self) -> None:
-        """Choose this tick's reads and send each bus's first one ahead, if it is a 1.0 READ
-        (the SDK's 2.0 sync read is not split): its reply travels while the toe sensors are
-        read (HardwareHal.read), and `read` takes it."""
+        """Choose this tick's reads and send each bus's first one ahead: its replies travel
+        while the toe sensors are read (HardwareHal.read), and `read` takes them."""
         if self._pose is not None:
             return
         self._now = now = self.clock.now_s()
@@ -371,8 +370,14 @@ class DynamixelJoints:
                 continue
             bus.port.await_replies_for(self.read_allowance_ms.get(bus.cfg.name))
             bus.reads = self._choose_reads(bus, now)
-            if bus.reads and bus.reads[0][0] == "ax":
-                bus.port.ask(bus.reads[0][1].id, *self._ax_span(bus.reads[0][1], now)[1:])
+            if not bus.reads:
+                continue
+            kind, *what = bus.reads[0]
+            if kind == "ax":
+                bus.port.ask(what[0].id, *self._ax_span(what[0], now)[1:])
+            elif what[0]:
+                group, positions, health = what
+                bus.port.ask_sync(*self._xl_span(group[0].model, positions, health), [s.id for s in group])
 
     def read(self) -> list[float | None]:
         """Present angles read this tick (None elsewhere); after activate, the whole pose."""
@@ -443,6 +448,15 @@ class DynamixelJoints:
             return (True, *health_span(s.model))
         return False, s.present_addr, s.model.position_size
 
+    @staticmethod
+    def _xl_span(m: ServoModel, positions: bool, health: bool) -> tuple[int, int]:
+        """(address, size) of a 2.0 sync read (the family shares these addresses)."""
+        if positions and health:
+            return health_span(m)
+        if positions:
+            return m.role("present").addr, m.position_size
+        return voltage_span(m)
+
     def _ax_read(self, bus: _Bus, s: _Servo, now: float, out: list) -> None:
         health, addr, size = self._ax_span(s, now)
         value, error = bus.port.read_status(s.id, 1, addr, size)
@@ -463,13 +477,7 @@ class DynamixelJoints:
                       health: bool) -> None:
         if not group:
             return
-        m = group[0].model      # the 2.0 family shares these addresses
-        if positions and health:
-            addr, size = health_span(m)
-        elif positions:
-            addr, size = m.role("present").addr, m.position_size
-        else:
-            addr, size = voltage_span(m)
+        addr, size = self._xl_span(group[0].model, positions, health)
         got = bus.port.sync_read(addr, size, [s.id for s in group])
         self.counters["transactions"] += 1
         for s in group:

@@ -91,12 +91,13 @@ def _port_class():
                 if length <= 0:             # more came than the SDK waited for: nothing to read
                     return b""
                 data = _read_now(self.ser, length)
-                if not data and self.packet_timeout > 0:
+                if data:
+                    self.took(data, waited=False)
+                elif self.packet_timeout > 0:
                     left_ms = self.packet_timeout - self.getTimeSinceStart()
                     if left_ms > 0 and select.select([self.ser.fd], [], [], min(left_ms, 100.0) / 1e3)[0]:
                         data = _read_ready(self.ser, length)
-                if data:
-                    self.took(data)
+                        self.took(data)
                 return data
 
             def getCurrentTime(self):
@@ -104,8 +105,9 @@ def _port_class():
                 return time.monotonic() * 1e3
 
             def took(self, data: bytes, waited: bool = True) -> None:
-                """Bytes of a reply came: kept for the echo check, counted if late. Bytes found
-                waiting (`waited` False: a request sent ahead) may have come at any time since."""
+                """Bytes of a reply came: kept for the echo check, counted late if they came
+                after a wait past its own timeout. Bytes found waiting (`waited` False) may have
+                come at any time since the request (one sent ahead: DxlPort.ask)."""
                 if len(self.read_back) < 2 * len(self.last_packet):
                     self.read_back += data
                 if waited and not self._late_counted and self.getTimeSinceStart() > self.own_timeout_ms:
@@ -188,7 +190,7 @@ class DxlPort:
         self.last_result = 0
         self.last_error = 0
         self._requests: dict[tuple[int, int, int], bytes] = {}     # the 1.0 read requests, built once
-        self._asked: tuple[int, int, int] | None = None             # a 1.0 read sent ahead (ask)
+        self._asked: tuple | None = None             # a read sent ahead (ask, ask_sync)
         # the USB latency timer, where the system has one: how long the adapter may hold a reply
         self.usb_latency_ms = float(latency_timer_ms(device) or 0)
 
@@ -324,14 +326,25 @@ class DxlPort:
     def ask(self, dxl_id: int, addr: int, size: int) -> None:
         """Send a 1.0 READ now, so its reply travels while the caller does other work; the
         next `read_status` of the same item takes the reply. That read must come next: any
-        other read first settles the line and drops the reply."""
-        self._asked = (dxl_id, addr, size) if self._send1(dxl_id, addr, size) else None
+        other read first lets the reply come and drops it."""
+        self._forget_asked()
+        self._asked = (1, dxl_id, addr, size) if self._send1(dxl_id, addr, size) else None
+
+    def ask_sync(self, addr: int, size: int, ids: list[int]) -> None:
+        """Protocol 2.0: send a sync read now; the next `sync_read` of the same takes the
+        replies (as `ask`)."""
+        self._forget_asked()
+        if self.ph[2].syncReadTx(self.port, addr, size, list(ids), len(ids), False) == 0:
+            self._asked = (2, addr, size, tuple(ids))
+        else:
+            self.port.is_using = False
 
     def _forget_asked(self) -> None:
         """Another read than the one sent ahead: its reply, on its way, must not be taken for this one's."""
         if self._asked is not None:
             self._asked = None
             self.settle()
+            self.port.is_using = False      # after a sync read's request the SDK holds the port
 
     def _send1(self, dxl_id: int, addr: int, size: int) -> bool:
         port = self.port
@@ -349,7 +362,7 @@ class DxlPort:
         SDK's timeout (the reply's length) on the SDK's port. A read sent ahead by `ask`
         takes first what is waiting, whatever the time: it came while the caller worked."""
         port = self.port
-        waiting = self._asked == (dxl_id, addr, size)
+        waiting = self._asked == (1, dxl_id, addr, size)
         if waiting:
             self._asked = None
         else:
@@ -452,8 +465,11 @@ class DxlPort:
         from dynamixel_sdk.protocol2_packet_handler import PKT_ERROR, PKT_ID, PKT_LENGTH_H, PKT_LENGTH_L, PKT_PARAMETER0
         ph, port = self.ph[2], self.port
         out: dict[int, tuple[int | None, int]] = {}
-        self._forget_asked()
-        result = ph.syncReadTx(port, addr, size, list(ids), len(ids), False)
+        if self._asked == (2, addr, size, tuple(ids)):
+            self._asked, result = None, 0
+        else:
+            self._forget_asked()
+            result = ph.syncReadTx(port, addr, size, list(ids), len(ids), False)
         self.last_result = result
         if result != 0:
             port.is_using = False

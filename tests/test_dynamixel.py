@@ -502,6 +502,21 @@ def test_a_read_sent_ahead_is_taken_after_the_toes_whatever_the_time_and_asked_o
     assert (j.counters["transactions"] - before, j.counters["late_replies"], j.counters["dropped_replies"]) == (1, 0, 0)
 
 
+def test_a_sync_read_sent_ahead_is_taken_after_the_toes(live, emu, board):
+    j, ev, clock = live
+    emu.drain()
+    since, before = len(emu.log), j.counters["transactions"]
+    clock.advance(0.01)
+    j.request()                                    # the XL430s' health, due at the first tick: out now
+    time.sleep(0.05)
+    j.read()
+    assert [e[1:] for e in emu.log[since:]] == [(2, "sync_read", 254)]
+    assert (j.counters["transactions"] - before, j.counters["late_replies"], j.counters["dropped_replies"]) == (1, 0, 0)
+    h = j.health()["servos"]
+    xl = [j.name for j in board.joints if j.model != "ax12a"]
+    assert all(h[n]["voltage_v"] == 12.0 and h[n]["temperature_c"] == 30.0 for n in xl)
+
+
 def test_another_read_than_the_one_sent_ahead_never_takes_its_reply(emu):
     port = open_port(emu.path, 1_000_000, 1.0)
     try:
