@@ -59,3 +59,15 @@ def test_the_allocation_counter_counts_each_allocation_and_nothing_else(tmp_path
     assert probe == 1
     assert 1000 + probe <= objects <= 1000 + probe + 40     # the objects, and the list growing (~30 times)
     assert arithmetic == probe + 1                           # the loop's list iterator
+
+
+@pytest.mark.slow
+def test_the_floor_loop_makes_a_hardware_ticks_exchanges_with_the_emulator(tmp_path):
+    from polypod import boards
+    from polypod.lab import bench_floor
+    with bench_footprint.emulated_board("centipede12", str(tmp_path)) as board_path:
+        tick = bench_floor._io_tick(boards.load_board(board_path))
+        for _ in range(5):
+            tick()          # each: a block read answered, a READ answered (else SystemExit), the goals
+    with pytest.raises(SystemExit, match="centipede12_xl330 needs MPR121 toes and an AX-12A"):
+        bench_floor._io_tick(boards.load_board("centipede12_xl330"))

@@ -66,4 +66,7 @@ def bench_cmd(args) -> int:
     from polypod.lab.bench_alloc import run as allocations
     for line in allocations(names[0]):
         print(f"  {line}")
+    from polypod.lab.bench_floor import run as floors
+    for line in floors(names[0]):
+        print(f"  {line}")
     return 0
