@@ -359,11 +359,10 @@ class DxlPort:
 
     def _read1(self, dxl_id: int, addr: int, size: int) -> tuple[bytes, int, int]:
         """A 1.0 READ (dynamixel_wire): (data, SDK result code, status error byte), with the
-        SDK's timeout (the reply's length) on the SDK's port. A read sent ahead by `ask`
-        takes first what is waiting, whatever the time: it came while the caller worked."""
+        SDK's timeout (the reply's length) on the SDK's port. What is already waiting is
+        taken whatever the time (a read sent ahead by `ask`: it came while the caller worked)."""
         port = self.port
-        waiting = self._asked == (1, dxl_id, addr, size)
-        if waiting:
+        if self._asked == (1, dxl_id, addr, size):
             self._asked = None
         else:
             self._forget_asked()
@@ -372,7 +371,7 @@ class DxlPort:
         deadline_ms = port.packet_start_time + port.packet_timeout
         fd, got, want = port.ser.fd, bytearray(), 6 + size
         while True:
-            if waiting and (data := _read_now(port.ser, want)):
+            if data := _read_now(port.ser, max(1, want - len(got))):
                 port.took(data, waited=False)
             else:
                 left_ms = deadline_ms - port.getCurrentTime()
@@ -380,7 +379,6 @@ class DxlPort:
                     return b"", COMM_RX_CORRUPT if got else COMM_RX_TIMEOUT, 0
                 data = _read_ready(port.ser, max(1, want - len(got)))
                 port.took(data)
-            waiting = False
             got += data
             found, packet = take_status1(got, dxl_id)
             if found == "ok":
