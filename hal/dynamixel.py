@@ -8,7 +8,8 @@ Per tick and bus:
            voltage and temperature ride along about once a second), or once a
            second the 2.0 servos' health by one sync read, or a re-read of a servo
            whose last reply was missing; plus one sync read of the 2.0 servos'
-           positions if asked for
+           positions if asked for. `request` chooses them and sends the first
+           before the toes are read; `read` takes the replies
 
 The servo facts are the catalogue's (`polypod.boards.servos`), what the registers
 mean is `dynamixel_table`'s, the port and its transactions `dynamixel_port`'s.
