@@ -29,7 +29,6 @@ import time
 
 WARMUP_TICKS = 100
 TICKS = 500
-PRESENT_POSITION_1 = (36, 2)     # the AX-12A's present position (e-manual): address, size
 
 
 def _cpu_s() -> float:
@@ -57,12 +56,14 @@ def _io_tick(board):
     import termios
     import tty
 
+    from polypod.boards.servos import MODELS
     from polypod.hal.dynamixel_wire import GoalFrame, read_request1
     from polypod.hal.mpr121 import REG_FILTERED_DATA
     bus, chip = board.buses[0], board.sensors.chips[0]
     ax = [j.id for j in board.joints if j.model == "ax12a"]
     if board.sensors.driver != "mpr121" or not ax:
         raise SystemExit(f"bench_floor: {board.name} needs MPR121 toes and an AX-12A")
+    present, goal = MODELS["ax12a"].role("present"), MODELS["ax12a"].role("goal")
     fd = os.open(bus.device, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
     tty.setraw(fd)
     attrs = termios.tcgetattr(fd)
@@ -73,8 +74,8 @@ def _io_tick(board):
     inputs = [leg.electrode for leg in board.legs if leg.chip == chip.name]
     block = json.dumps({"op": "read_block", "addr": chip.address, "reg": REG_FILTERED_DATA + 2 * min(inputs),
                         "length": 2 * (max(inputs) - min(inputs) + 1)}).encode() + b"\n"
-    request = read_request1(ax[0], *PRESENT_POSITION_1)
-    frame = GoalFrame([(1, 30, 2, ax)]).seal()
+    request = read_request1(ax[0], present.addr, present.size)
+    frame = GoalFrame([(1, goal.addr, goal.size, ax)]).seal()
 
     def tick():
         i2c.sendall(block)
@@ -82,7 +83,7 @@ def _io_tick(board):
             raise SystemExit(f"bench_floor: chip {chip.name} refused the block read")
         os.write(fd, request)
         got = b""
-        while len(got) < 6 + PRESENT_POSITION_1[1]:
+        while len(got) < 6 + present.size:
             if not select.select([fd], [], [], 0.1)[0]:
                 raise SystemExit(f"bench_floor: ID {ax[0]} did not answer")
             got += os.read(fd, 64)
@@ -92,14 +93,11 @@ def _io_tick(board):
 
 def _firmware_cpu_ms(board) -> float:
     """The firmware's walk on the costless HAL, its CPU counted from tick WARMUP_TICKS on."""
-    import logging
-
     from polypod.firmware.runtime import Firmware
     from polypod.hal.interfaces import MonotonicClock
     from polypod.hal.loopback import LoopbackHal
-    log = logging.getLogger("polypod.bench.floor")
-    log.propagate = False
-    fw = Firmware(board, LoopbackHal(board, clock=MonotonicClock()), log=log)
+    from polypod.lab.bench import _quiet
+    fw = Firmware(board, LoopbackHal(board, clock=MonotonicClock()), log=_quiet())
     marks, tick = [], fw._tick
 
     def counted(*args):
