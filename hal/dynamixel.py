@@ -161,7 +161,7 @@ class DynamixelJoints:
         self.clamps_by_joint = {j.name: 0 for j in board.joints}
         self._out: list[float | None] = [None] * len(self.servos)
         self._pose: list[float] | None = None
-        self._now = 0.0       # the time `request` chose the tick's reads at
+        self._now: float | None = None    # the time `request` chose this tick's reads at
 
     # ---------------------------------------------------------- lifecycle
     def configure(self) -> None:
@@ -388,8 +388,7 @@ class DynamixelJoints:
         out = self._out
         for k in range(len(out)):
             out[k] = None
-        requested = any(bus.reads is not None for bus in self.buses)
-        now = self._now if requested else self.clock.now_s()
+        now, self._now = (self.clock.now_s() if self._now is None else self._now), None
         for bus in self.buses:
             port = bus.port
             if port is None:

@@ -513,7 +513,7 @@ def test_a_sync_read_sent_ahead_is_taken_after_the_toes(live, emu, board):
     assert [e[1:] for e in emu.log[since:]] == [(2, "sync_read", 254)]
     assert (j.counters["transactions"] - before, j.counters["late_replies"], j.counters["dropped_replies"]) == (1, 0, 0)
     h = j.health()["servos"]
-    xl = [j.name for j in board.joints if j.model != "ax12a"]
+    xl = [joint.name for joint in board.joints if joint.model != "ax12a"]
     assert all(h[n]["voltage_v"] == 12.0 and h[n]["temperature_c"] == 30.0 for n in xl)
 
 
